@@ -1,0 +1,92 @@
+"""One error family for vrtorch.
+
+Every error a user can provoke with bad input is a ``VrtorchError``; each
+subclass also derives from the matching builtin so ``except ValueError`` and
+``except OSError`` keep working. Messages read "expected X, got Y".
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+__all__ = [
+    "VrtorchError",
+    "ConfigError",
+    "ShapeError",
+    "OpticsError",
+    "ImageIOError",
+    "check_shape",
+    "check_finite",
+    "check_range",
+]
+
+
+class VrtorchError(Exception):
+    """Base class of all vrtorch errors."""
+
+
+class ConfigError(VrtorchError, ValueError):
+    """A configuration file or value is malformed; the message names file and key."""
+
+
+class ShapeError(VrtorchError, ValueError):
+    """A tensor has the wrong shape."""
+
+    def __init__(self, name: str, expected: str, got: Sequence[int]):
+        self.name, self.expected, self.got = name, expected, tuple(got)
+        super().__init__(f"{name}: expected shape {expected}, got {tuple(got)}")
+
+
+class OpticsError(VrtorchError, ValueError):
+    """Physically meaningless optics input (NaN coefficients, zero pupil, ...)."""
+
+
+class ImageIOError(VrtorchError, OSError):
+    """An image could not be read or written; the message names the path and the reason."""
+
+
+def check_shape(name: str, tensor, pattern: str) -> dict[str, int]:
+    """Check ``tensor.shape`` against a pattern such as ``"B C H W"`` or ``"D 1 h w"``.
+
+    Letters bind to sizes (the same letter must match the same size), digits
+    must match exactly. Returns the bound sizes, e.g. ``{"B": 2, "C": 3, ...}``.
+    Raises ``ShapeError`` naming ``name``, the expected pattern and the shape.
+    """
+    dims = pattern.split()
+    shape = tuple(tensor.shape)
+    expected = "(" + ", ".join(dims) + ")"
+    if len(shape) != len(dims):
+        raise ShapeError(name, expected, shape)
+    bound: dict[str, int] = {}
+    for dim, size in zip(dims, shape):
+        if dim.isdigit():
+            if int(dim) != size:
+                raise ShapeError(name, expected, shape)
+        elif bound.setdefault(dim, size) != size:
+            raise ShapeError(name, expected, shape)
+    return bound
+
+
+def check_finite(name: str, tensor, error: type[VrtorchError] = OpticsError) -> None:
+    """Raise ``error`` if ``tensor`` holds NaN or infinity, saying how many and where."""
+    import torch
+
+    bad = ~torch.isfinite(torch.as_tensor(tensor))
+    if bool(bad.any()):
+        first = tuple(int(i) for i in torch.nonzero(bad)[0])
+        raise error(
+            f"{name}: expected finite values, got {int(bad.sum())} non-finite "
+            f"(first at index {first})"
+        )
+
+
+def check_range(name: str, value: float, low: float, high: float, unit: str = "",
+                error: type[VrtorchError] = OpticsError, low_open: bool = False) -> float:
+    """Return ``float(value)`` if ``low <= value <= high`` (``low < value`` if
+    ``low_open``), else raise ``error`` naming the valid range."""
+    v = float(value)
+    ok = (v > low if low_open else v >= low) and v <= high
+    if not ok:
+        bracket = "(" if low_open else "["
+        raise error(f"{name}: expected a value in {bracket}{low:g}, {high:g}] {unit}".rstrip()
+                    + f", got {value!r}")
+    return v

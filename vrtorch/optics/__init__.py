@@ -1,0 +1,1 @@
+"""Optics models: Zernike wavefronts, refraction, chromatic aberration, cameras."""

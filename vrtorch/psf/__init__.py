@@ -1,0 +1,1 @@
+"""Depth point spread functions: ray histograms, Fourier optics, stacks."""
