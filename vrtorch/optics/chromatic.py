@@ -61,13 +61,12 @@ def channel_weights(channels: str, wavelengths_nm, display: str = DEFAULT_DISPLA
     wavelength gets weight 1). ``channels="rgb"``: ``S_c(lambda) V(lambda)``.
     """
     lam = np.asarray(wavelengths_nm, dtype=np.float64).reshape(-1)
-    primaries, V = _spectra(display)
-    if channels == "mono":
-        w = _sample(V, lam).T if lam.size > 1 else np.ones((1, 1))
-    elif channels == "rgb":
-        w = (_sample(primaries, lam) * _sample(V, lam)).T
-    else:
+    if channels not in ("mono", "rgb"):
         raise OpticsError(f"channels: expected 'mono' or 'rgb', got {channels!r}")
+    if channels == "mono" and lam.size == 1:
+        return np.ones((1, 1))  # monochromatic: no spectra needed (and no colour import)
+    primaries, V = _spectra(display)
+    w = _sample(V, lam).T if channels == "mono" else (_sample(primaries, lam) * _sample(V, lam)).T
     sums = w.sum(axis=1, keepdims=True)
     if np.any(sums <= 0):
         raise OpticsError(f"wavelengths_nm: the {channels} channels get no weight at "

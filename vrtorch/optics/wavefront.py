@@ -273,7 +273,8 @@ class Wavefront:
         x = torch.as_tensor(x_mm, dtype=self.dtype, device=self.device)
         y = torch.as_tensor(y_mm, dtype=self.dtype, device=self.device)
         x, y = torch.broadcast_tensors(x / self.radius_mm, y / self.radius_mm)
-        return x, y, x.square() + y.square() <= 1 + 1e-12
+        # Points exactly on the rim must count as inside in float32 too.
+        return x, y, x.square() + y.square() <= 1 + 8 * torch.finfo(self.dtype).eps
 
     def __repr__(self) -> str:
         terms = ", ".join(f"({n},{m}): {v:+.4f}" for (n, m), v in self.terms().items())

@@ -1,0 +1,139 @@
+"""Geometric-optics PSFs: histograms of wavefront-normal rays (the seed's method).
+
+A ray through pupil point (x, y) mm leaves at angle ``u = grad W_eff`` mrad.
+Defocus ``delta`` (diopters added to M) adds ``-delta (x, y)``, so every depth
+and wavelength of a stack is the same rays moved along straight lines:
+``pos = a - delta * b`` in pixel units. All slices are splatted bilinearly in
+one scatter-add.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+from vrtorch.optics.wavefront import Wavefront
+
+__all__ = ["sample_pupil", "ray_psfs", "ray_extent_px", "STILES_CRAWFORD_RHO"]
+
+STILES_CRAWFORD_RHO = 0.041  # mm^-2 at 550 nm (intensity 10^(-rho r^2))
+
+
+def sample_pupil(n: int, radius_mm: float, generator: torch.Generator, *,
+                 sampling: str = "stratified", dtype=torch.float64, device=None) -> tuple[Tensor, Tensor]:
+    """Points with uniform density over a disk of radius ``radius_mm``.
+
+    ``"stratified"``: a jittered k x k grid on the square (k = round(sqrt(n))),
+    mapped to the disk by Shirley & Chiu's area-preserving concentric map,
+    so each ray owns an equal-area cell. ``"random"``: plain uniform samples.
+    Returns ``(x_mm, y_mm)``, each (n',) with n' = k^2 for stratified.
+    """
+    if sampling == "stratified":
+        k = max(1, round(math.sqrt(n)))
+        grid = (torch.arange(k, dtype=dtype, device=device) + 0.0)
+        jit = torch.rand((2, k, k), generator=generator, dtype=dtype, device=device)
+        su = (grid[None, :] + jit[0]) / k * 2 - 1  # columns
+        sv = (grid[:, None] + jit[1]) / k * 2 - 1  # rows
+        su, sv = su.reshape(-1), sv.reshape(-1)
+        # Concentric map: squares of side 2r map onto rings of radius r.
+        use_u = su.abs() > sv.abs()
+        r = torch.where(use_u, su, sv)
+        phi = torch.where(use_u, (math.pi / 4) * sv / torch.where(su == 0, 1.0, su),
+                          (math.pi / 2) - (math.pi / 4) * su / torch.where(sv == 0, 1.0, sv))
+        x, y = r * torch.cos(phi), r * torch.sin(phi)
+    elif sampling == "random":
+        r = torch.rand(n, generator=generator, dtype=dtype, device=device).sqrt()
+        phi = torch.rand(n, generator=generator, dtype=dtype, device=device) * (2 * math.pi)
+        x, y = r * torch.cos(phi), r * torch.sin(phi)
+    else:
+        raise ValueError(f"sampling: expected 'stratified' or 'random', got {sampling!r}")
+    return x * radius_mm, y * radius_mm
+
+
+def _ray_geometry(wavefront: Wavefront, x: Tensor, y: Tensor, pitch_mrad: float, centre: float):
+    """Per-ray line ``pos = a - delta b`` in (column, row) pixel units."""
+    gx, gy = wavefront.gradient(x, y)
+    # Columns grow with +x; rows grow downward, i.e. with -y.
+    a = torch.stack([centre + gx / pitch_mrad, centre - gy / pitch_mrad])
+    b = torch.stack([x / pitch_mrad, -y / pitch_mrad])
+    return a, b
+
+
+def ray_extent_px(wavefront: Wavefront, defocus: Tensor, pitch_mrad: float, *,
+                  n: int = 4096) -> float:
+    """Largest |offset| from the PSF centre, in pixels, of any ray at any of the
+    given defocus values (it is linear in defocus, so the extremes suffice)."""
+    g = torch.Generator(device="cpu").manual_seed(1)
+    x, y = sample_pupil(n, wavefront.radius_mm, g, dtype=wavefront.dtype)
+    # Close the rim: the extreme slopes of low-order terms sit on the pupil edge.
+    t = torch.linspace(0, 2 * math.pi, 721, dtype=wavefront.dtype)[:-1]
+    x = torch.cat([x, wavefront.radius_mm * torch.cos(t)]).to(wavefront.device)
+    y = torch.cat([y, wavefront.radius_mm * torch.sin(t)]).to(wavefront.device)
+    a, b = _ray_geometry(wavefront, x, y, pitch_mrad, 0.0)
+    ext = max(float((a - float(d) * b).abs().max()) for d in (defocus.min(), defocus.max()))
+    return ext
+
+
+def ray_psfs(wavefront: Wavefront, defocus: Tensor, size: int, pitch_mrad: float, *,
+             rays: int, generator: torch.Generator, stiles_crawford: bool = False,
+             sampling: str = "stratified", chunk_elements: int = 1 << 21) -> tuple[Tensor, float]:
+    """Ray-histogram PSFs for a set of defocus values.
+
+    Args:
+        wavefront: the eye (its own refraction included).
+        defocus: (S,) diopters added to M for each slice (proximity minus
+            accommodation plus chromatic shift).
+        size: odd output width h = w, pixels.
+        pitch_mrad: angular size of one pixel, mrad.
+        rays: pupil samples per slice (all slices share them).
+
+    Returns:
+        ``(psf, dropped)``: psf (S, size, size) summing to 1 per slice (in the
+        wavefront's dtype), and the fraction of ray weight that fell outside.
+    """
+    dtype, device = wavefront.dtype, wavefront.device
+    S = defocus.numel()
+    centre = (size - 1) / 2
+    x, y = sample_pupil(rays, wavefront.radius_mm, generator, sampling=sampling,
+                        dtype=dtype, device=device)
+    a, b = _ray_geometry(wavefront, x, y, pitch_mrad, centre)
+    weight = 10 ** (-STILES_CRAWFORD_RHO * (x * x + y * y)) if stiles_crawford else None
+    side = size + 1  # padded so the lower/left neighbour of column/row -1 is kept
+    hist = torch.zeros(4, S * side * side, dtype=dtype, device=device)
+    defocus = defocus.to(dtype=dtype, device=device)
+    # Rays can leave the grid only if it is smaller than their extent; skip the mask otherwise.
+    masked = ray_extent_px(wavefront, defocus, pitch_mrad) > centre - 1e-3
+    # Pixel indices are built in floating point (exact below 2^mantissa), one cast to int64.
+    idx_dtype = dtype if S * side * side < 1 / torch.finfo(dtype).eps else torch.float64
+    chunk = max(1, chunk_elements // max(1, x.numel()))
+    for s0 in range(0, S, chunk):
+        d = defocus[s0:s0 + chunk, None]
+        col = a[0] - d * b[0]  # (s, n)
+        row = a[1] - d * b[1]
+        c0, r0 = col.floor(), row.floor()
+        fc, fr = col.sub_(c0), row.sub_(r0)
+        first = torch.arange(s0, s0 + d.shape[0], device=device, dtype=idx_dtype)[:, None]
+        idx = (r0.to(idx_dtype) * side + c0.to(idx_dtype)).add_((first * side + 1) * side + 1)
+        # Bilinear weights for (r0, c0), (r0 + 1, c0), (r0, c0 + 1), (r0 + 1, c0 + 1).
+        both = fc * fr
+        w = torch.stack([1 - fc - fr + both, fr - both, fc - both, both]).reshape(4, -1)
+        if masked:
+            ok = ((c0 >= -1) & (c0 <= size - 1) & (r0 >= -1) & (r0 <= size - 1)).reshape(-1)
+            w = w * ok
+            idx = torch.where(ok.view_as(idx), idx, 0)
+        if weight is not None:
+            w = w * weight.repeat(d.shape[0])
+        hist.index_add_(1, idx.reshape(-1).long(), w)
+    h = hist.reshape(4, S, side, side)
+    # Histogram index (r0 + 1, c0 + 1) holds the ray; its four bilinear targets
+    # are (r0, c0), (r0 + 1, c0), (r0, c0 + 1), (r0 + 1, c0 + 1) in image pixels.
+    out = h[0].clone()
+    out[:, 1:, :] += h[1][:, :-1, :]
+    out[:, :, 1:] += h[2][:, :, :-1]
+    out[:, 1:, 1:] += h[3][:, :-1, :-1]
+    psf = out[:, 1:, 1:]
+    total = psf.sum(dim=(-2, -1), keepdim=True)
+    sent = (weight.sum() if weight is not None else x.numel()) * S
+    dropped = 1.0 - float(total.sum() / sent)
+    return psf / total.clamp_min(torch.finfo(dtype).tiny), dropped
