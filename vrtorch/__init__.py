@@ -14,6 +14,7 @@ from vrtorch.errors import (
 from vrtorch.optics.camera import ThinLens
 from vrtorch.optics.chromatic import channel_weights, lca_diopters
 from vrtorch.optics.wavefront import Refraction, Wavefront
+from vrtorch.psf import PSFStack, as_wavefront, psf_stack
 from vrtorch.optics.zernike import (
     ansi_to_nm,
     nm_to_ansi,
@@ -31,18 +32,21 @@ __all__ = [
     "ConfigError",
     "ImageIOError",
     "OpticsError",
+    "PSFStack",
     "Refraction",
     "ShapeError",
     "ThinLens",
     "VrtorchError",
     "Wavefront",
     "ansi_to_nm",
+    "as_wavefront",
     "channel_weights",
     "lca_diopters",
     "nm_to_ansi",
     "nm_to_noll",
     "noll_to_nm",
     "num_terms",
+    "psf_stack",
     "zernike",
     "zernike_basis",
     "zernike_grad",

@@ -10,11 +10,11 @@ efficiency, both from colour-science.
 """
 from __future__ import annotations
 
-import warnings
 from functools import lru_cache
 
 import numpy as np
 
+from vrtorch._colour import import_colour
 from vrtorch.errors import OpticsError
 
 __all__ = ["lca_diopters", "channel_weights", "DEFAULT_DISPLAY", "DEFAULT_WAVELENGTHS_NM"]
@@ -34,10 +34,8 @@ def lca_diopters(wavelength_nm) -> np.ndarray | float:
 
 @lru_cache(maxsize=8)
 def _spectra(display: str):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        import colour
-        from colour.colorimetry import SDS_LEFS_PHOTOPIC
+    colour = import_colour()
+    SDS_LEFS_PHOTOPIC = colour.colorimetry.SDS_LEFS_PHOTOPIC
     try:
         primaries = colour.MSDS_DISPLAY_PRIMARIES[display]
     except KeyError:

@@ -111,22 +111,25 @@ def psf_stack(optics, proximities, pixel_arcmin: float, *, accommodation: float 
     if method == "rays":
         g = torch.Generator(device=device).manual_seed(seed)
         per_group = max(1, rays // L)
-        spectral, dropped = [], 0.0
+        spectral, energy = [], []
         for l in range(L):
-            psf_l, drop_l = ray_psfs(wf, defocus.reshape(D, L)[:, l], size, pitch * 1e3,
+            psf_l, energy_l = ray_psfs(wf, defocus.reshape(D, L)[:, l], size, pitch * 1e3,
                                      rays=per_group, generator=g, stiles_crawford=stiles_crawford,
                                      sampling=sampling)
             spectral.append(psf_l)
-            dropped = max(dropped, drop_l)
-        spectral = torch.stack(spectral, dim=1)  # (D, L, h, w)
+            energy.append(energy_l)
+        spectral, energy = torch.stack(spectral, dim=1), torch.stack(energy, dim=1)  # (D, L, ...)
         meta.update(rays=round(math.sqrt(per_group)) ** 2 if sampling == "stratified" else per_group,
-                    sampling=sampling, dropped_fraction=dropped)
+                    sampling=sampling)
     else:
-        spectral = wave_psfs(wf, defocus, lam.repeat(D), size, pitch,
-                             max_angle_rad=extent * pitch, oversample=oversample,
-                             stiles_crawford=stiles_crawford).reshape(D, L, size, size)
+        spectral, energy = wave_psfs(wf, defocus, lam.repeat(D), size, pitch,
+                                     max_angle_rad=extent * pitch, oversample=oversample,
+                                     stiles_crawford=stiles_crawford)
+        spectral, energy = spectral.reshape(D, L, size, size), energy.reshape(D, L)
         s, n = wave_sampling(wf.pupil_mm, float(lam.min()), pitch, size, extent * pitch, oversample)
         meta.update(oversample=s, pupil_samples=n)
+    # Fraction of each depth's (spectrally weighted) energy inside the window.
+    meta["window_energy"] = (energy @ weights.T).min(dim=1).values.tolist()
     psf = torch.einsum("cl,dlhw->dchw", weights, spectral)
     psf = psf / psf.sum(dim=(-2, -1), keepdim=True)
     names = ("Y",) if channels == "mono" else ("R", "G", "B")

@@ -51,7 +51,9 @@ def wave_psfs(wavefront: Wavefront, defocus: Tensor, wavelengths_nm: Tensor, siz
             pupil sampling).
 
     Returns:
-        (S, size, size) in the wavefront's dtype, each slice summing to 1.
+        ``(psf, window_energy)``: (S, size, size) in the wavefront's dtype, each
+        slice summing to 1, and (S,) the fraction of each slice's energy that
+        the window holds (by Parseval: the whole field carries sum |P|^2 / dx^2).
     """
     dtype, device = wavefront.dtype, wavefront.device
     cdtype = torch.complex64 if dtype == torch.float32 else torch.complex128
@@ -76,6 +78,8 @@ def wave_psfs(wavefront: Wavefront, defocus: Tensor, wavelengths_nm: Tensor, siz
     u = (torch.arange(m, dtype=dtype, device=device) - (m - 1) / 2) * (pitch_rad / s)  # rad, +x
     v = -u  # row 0 is the top of the image, i.e. the largest +y angle
     out = torch.empty((defocus.numel(), size, size), dtype=dtype, device=device)
+    energy = torch.empty(defocus.numel(), dtype=dtype, device=device)
+    pupil_energy = float(amp.square().sum()) / dx ** 2
     per_slice = 16 * (2 * n * n + 2 * m * n + m * m)  # complex128 bytes of one slice's temporaries
     chunk = max(1, memory_bytes // per_slice)
     for s0 in range(0, defocus.numel(), chunk):
@@ -89,5 +93,9 @@ def wave_psfs(wavefront: Wavefront, defocus: Tensor, wavelengths_nm: Tensor, siz
         field = Bv @ pupil @ Bu.transpose(-1, -2)  # (c, m, m)
         inten = (field.real.square() + field.imag.square()).to(dtype)
         binned = inten.reshape(-1, size, s, size, s).sum(dim=(2, 4))
-        out[s0:s0 + chunk] = binned / binned.sum(dim=(-2, -1), keepdim=True)
-    return out
+        total = binned.sum(dim=(-2, -1))
+        out[s0:s0 + chunk] = binned / total[:, None, None]
+        # Window sum times the frequency cell (pitch / (s lambda))^2, over the field's energy.
+        cell = (pitch_rad / s / (lam_um * 1e-3)) ** 2
+        energy[s0:s0 + chunk] = total * cell / pupil_energy
+    return out, energy

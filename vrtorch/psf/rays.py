@@ -77,7 +77,7 @@ def ray_extent_px(wavefront: Wavefront, defocus: Tensor, pitch_mrad: float, *,
 
 def ray_psfs(wavefront: Wavefront, defocus: Tensor, size: int, pitch_mrad: float, *,
              rays: int, generator: torch.Generator, stiles_crawford: bool = False,
-             sampling: str = "stratified", chunk_elements: int = 1 << 21) -> tuple[Tensor, float]:
+             sampling: str = "stratified", chunk_elements: int = 1 << 20) -> tuple[Tensor, Tensor]:
     """Ray-histogram PSFs for a set of defocus values.
 
     Args:
@@ -89,14 +89,16 @@ def ray_psfs(wavefront: Wavefront, defocus: Tensor, size: int, pitch_mrad: float
         rays: pupil samples per slice (all slices share them).
 
     Returns:
-        ``(psf, dropped)``: psf (S, size, size) summing to 1 per slice (in the
-        wavefront's dtype), and the fraction of ray weight that fell outside.
+        ``(psf, window_energy)``: psf (S, size, size) summing to 1 per slice (in
+        the wavefront's dtype), and (S,) the fraction of ray weight inside the window.
     """
     dtype, device = wavefront.dtype, wavefront.device
     S = defocus.numel()
     centre = (size - 1) / 2
+    # Sampled in float64 whatever the dtype, so float32 and float64 stacks see the same rays.
     x, y = sample_pupil(rays, wavefront.radius_mm, generator, sampling=sampling,
-                        dtype=dtype, device=device)
+                        dtype=torch.float64, device=device)
+    x, y = x.to(dtype), y.to(dtype)
     a, b = _ray_geometry(wavefront, x, y, pitch_mrad, centre)
     weight = 10 ** (-STILES_CRAWFORD_RHO * (x * x + y * y)) if stiles_crawford else None
     side = size + 1  # padded so the lower/left neighbour of column/row -1 is kept
@@ -134,6 +136,5 @@ def ray_psfs(wavefront: Wavefront, defocus: Tensor, size: int, pitch_mrad: float
     out[:, 1:, 1:] += h[3][:, :-1, :-1]
     psf = out[:, 1:, 1:]
     total = psf.sum(dim=(-2, -1), keepdim=True)
-    sent = (weight.sum() if weight is not None else x.numel()) * S
-    dropped = 1.0 - float(total.sum() / sent)
-    return psf / total.clamp_min(torch.finfo(dtype).tiny), dropped
+    sent = weight.sum() if weight is not None else x.numel()
+    return psf / total.clamp_min(torch.finfo(dtype).tiny), total.reshape(S) / sent

@@ -14,7 +14,7 @@ from torch import Tensor
 
 from vrtorch.errors import ConfigError, ImageIOError, ShapeError, check_shape
 
-__all__ = ["PSFStack", "ARCMIN_RAD"]
+__all__ = ["PSFStack", "ARCMIN_RAD", "strehl_ratio"]
 
 ARCMIN_RAD = math.pi / (180 * 60)
 _FORMAT = "vrtorch.PSFStack/1"
@@ -171,3 +171,17 @@ class PSFStack:
         return cls(torch.from_numpy(psf).to(device), torch.from_numpy(prox).to(device),
                    header["pixel_arcmin"], header["accommodation"], tuple(header["channels"]),
                    header["meta"])
+
+
+def strehl_ratio(stack: PSFStack, reference: PSFStack) -> Tensor:
+    """(D, C) ratio of peak energies of ``stack`` and an aberration-free ``reference``
+    sampled identically; the window energies in ``meta`` undo the per-window
+    normalisation. Pixel-integrated: equals the classical Strehl ratio when the
+    pixel is small against lambda / p."""
+    if stack.psf.shape[-2:] != reference.psf.shape[-2:] or stack.pixel_arcmin != reference.pixel_arcmin:
+        raise ShapeError("reference.psf", f"same grid as the stack {tuple(stack.psf.shape[-2:])} "
+                         f"at {stack.pixel_arcmin} arcmin", reference.psf.shape)
+    e = torch.as_tensor(stack.meta["window_energy"], dtype=stack.dtype, device=stack.device)
+    e_ref = torch.as_tensor(reference.meta["window_energy"], dtype=stack.dtype, device=stack.device)
+    peak = stack.psf.amax(dim=(-2, -1)) * e[:, None]
+    return peak / (reference.psf.amax(dim=(-2, -1)) * e_ref[:, None])

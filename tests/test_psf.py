@@ -1,0 +1,248 @@
+"""Depth PSFs against closed forms: defocus disks, tilt, Airy, Marechal, rays vs wave."""
+import math
+
+import pytest
+import torch
+
+from vrtorch import OpticsError, PSFStack, ThinLens, Wavefront, psf_stack
+from vrtorch.psf.stack import ARCMIN_RAD, strehl_ratio
+
+MRAD_ARCMIN = 1e-3 / ARCMIN_RAD  # arcmin per mrad
+
+
+def disk_diameter_arcmin(stack, d=0, c=0):
+    """Diameter of a uniform disk with the stack's second moment: <r^2> = R^2 / 2."""
+    return 2 * math.sqrt(2) * float(stack.moments()["rms_radius"][d, c])
+
+
+@pytest.mark.parametrize("method", ["rays", "wave"])
+def test_defocus_disk_diameter(method):
+    """1 D at 5.7 mm is a disk of p * D = 5.7 mrad = 19.6 arcmin (PHYSICS.md)."""
+    eye = Wavefront.from_zernike({}, pupil_mm=5.7)
+    st = psf_stack(eye, [1.0, 2.0], 0.5, method=method, rays=250_000)
+    for d, diopters in enumerate((1.0, 2.0)):
+        want = 5.7 * diopters * MRAD_ARCMIN
+        assert disk_diameter_arcmin(st, d) == pytest.approx(want, rel=0.02)
+
+
+def test_defocus_disk_is_uniform_and_bounded():
+    eye = Wavefront.from_zernike({}, pupil_mm=4.0)
+    st = psf_stack(eye, [3.0], 1.0, rays=1_000_000)
+    p = st.psf[0, 0]
+    h = st.size // 2
+    yy, xx = torch.meshgrid(torch.arange(st.size) - h, torch.arange(st.size) - h, indexing="ij")
+    r = torch.hypot(xx.double(), yy.double())
+    radius_px = 4.0 * 3.0 * MRAD_ARCMIN / 2
+    assert float(p[r > radius_px + 1.5].sum()) == 0.0  # no ray outside the geometric disk
+    core = p[r < radius_px - 1.5]
+    assert float(core.std() / core.mean()) < 0.05  # uniform interior (stratified sampling)
+
+
+@pytest.mark.parametrize("method", ["rays", "wave"])
+def test_tilt_moves_psf_plus_x(method):
+    """c_1^1 of c µm moves the PSF by +2c/r mrad along +x; c_1^-1 along +y (up)."""
+    c, r = 1.0, 2.5
+    for term, axis in (((1, 1), "x"), ((1, -1), "y")):
+        eye = Wavefront.from_zernike({term: c}, pupil_mm=2 * r)
+        st = psf_stack(eye, [0.0], 0.5, method=method, rays=10_000, size=None if method == "rays" else 101)
+        m = st.moments()
+        want = 2 * c / r * MRAD_ARCMIN
+        assert float(m[axis][0, 0]) == pytest.approx(want, rel=0.01)
+        other = "y" if axis == "x" else "x"
+        assert abs(float(m[other][0, 0])) < 1e-6
+    # The image row of the peak is above the centre for +y: rows grow downward.
+    st = psf_stack(Wavefront.from_zernike({(1, -1): 1.0}, pupil_mm=5.0), [0.0], 0.5, rays=1000)
+    row = int(st.psf[0, 0].sum(-1).argmax())
+    assert row < st.size // 2
+
+
+def test_airy_first_zero():
+    """Aberration-free 3 mm pupil at 555 nm: first zero at 1.22 lambda / p = 0.776 arcmin."""
+    eye = Wavefront.from_zernike({}, pupil_mm=3.0)
+    pitch = 0.02
+    st = psf_stack(eye, [0.0], pitch, method="wave")
+    c = st.size // 2
+    profile = st.psf[0, 0, c, c:c + 60]
+    first_min = int(torch.argmin(profile[:55]))
+    want = 1.22 * 555e-6 / 3.0 / ARCMIN_RAD
+    assert first_min * pitch == pytest.approx(want, rel=0.02)
+    assert float(profile[first_min] / profile[0]) < 0.01
+
+
+@pytest.mark.parametrize("term", [(4, 0), (2, 2), (3, 1)])
+def test_marechal_small_rms(term):
+    """Strehl ~ exp(-(2 pi sigma / lambda)^2) for sigma = lambda / 20."""
+    sigma = 0.555 / 20
+    kw = dict(pixel_arcmin=0.03, method="wave", size=61)
+    perfect = psf_stack(Wavefront.from_zernike({}, pupil_mm=4.0), [0.0], **kw)
+    aberrated = psf_stack(Wavefront.from_zernike({term: sigma}, pupil_mm=4.0), [0.0], **kw)
+    strehl = float(strehl_ratio(aberrated, perfect)[0, 0])
+    assert strehl == pytest.approx(math.exp(-(2 * math.pi * sigma / 0.555) ** 2), abs=0.015)
+
+
+def test_rays_and_wave_agree_on_aberrated_eye_orientation_included():
+    """Keratoconus-like eye (coma, trefoil): geometric and wave PSFs coincide at a
+    pixel pitch well above the diffraction scale, and their mirror images do not."""
+    eye = Wavefront.from_zernike({(2, 0): 0.5, (3, -1): -0.601, (3, -3): 0.497, (4, 0): 0.114,
+                                  (3, 1): 0.3}, pupil_mm=5.0)
+    rays = psf_stack(eye, [0.0, 0.5], 1.0, method="rays")
+    wave = psf_stack(eye, [0.0, 0.5], 1.0, method="wave", size=rays.size + 20).crop(size=rays.size)
+    tv = 0.5 * (rays.psf - wave.psf).abs().sum((-2, -1))
+    assert float(tv.max()) < 0.15
+    mr, mw = rays.moments(), wave.moments()
+    for k in ("x", "y"):
+        assert torch.allclose(mr[k], mw[k], atol=0.1)  # arcmin; centroids are ~1-2.5 arcmin off centre
+    assert torch.allclose(mr["rms_radius"], mw["rms_radius"], rtol=0.03)
+    for flip in ((-1,), (-2,)):
+        tv_mirror = 0.5 * (rays.psf - wave.psf.flip(flip)).abs().sum((-2, -1))
+        assert float(tv_mirror.min()) > 2 * float(tv.max())
+
+
+def test_window_energy_is_reported():
+    """Slices are normalised in their window; the energy the window held is kept in meta
+    (Parseval for wave PSFs), so a small window cannot fake a high Strehl."""
+    eye = Wavefront.from_zernike({(4, 0): 0.1}, pupil_mm=4.0)
+    small = psf_stack(eye, [0.0], 0.03, method="wave", size=61)
+    large = psf_stack(eye, [0.0], 0.03, method="wave", size=401)
+    e_small, e_large = small.meta["window_energy"][0], large.meta["window_energy"][0]
+    assert 0.5 < e_small < e_large <= 1.0 + 1e-6 and e_large > 0.97
+    o = (401 - 61) // 2
+    inner = float(large.psf[0, 0, o:o + 61, o:o + 61].sum())
+    assert e_small == pytest.approx(inner * e_large, rel=2e-3)
+
+
+@pytest.mark.parametrize("method", ["rays", "wave"])
+@pytest.mark.parametrize("channels", ["mono", "rgb"])
+def test_every_slice_sums_to_one(method, channels):
+    eye = Wavefront.from_refraction(-1.0, -0.5, 30, pupil_mm=4.0)
+    st = psf_stack(eye, torch.linspace(0, 2, 5), 1.0, method=method, channels=channels,
+                   rays=40_000, wavelengths_nm=None if channels == "mono" else [450, 550, 650])
+    assert st.psf.shape[:2] == (5, 1 if channels == "mono" else 3)
+    assert torch.allclose(st.psf.sum((-2, -1)), torch.ones(st.psf.shape[:2], dtype=torch.float64))
+    assert float(st.psf.min()) >= 0.0
+
+
+@pytest.mark.parametrize("method", ["rays", "wave"])
+def test_float32_close_to_float64(method):
+    eye = Wavefront.from_zernike({(2, 0): 0.8, (3, 1): 0.2, (4, 0): 0.1}, pupil_mm=5.0)
+    a = psf_stack(eye, [0.0, 1.0], 1.0, method=method, rays=90_000)
+    b = psf_stack(eye.to(torch.float32), [0.0, 1.0], 1.0, method=method, rays=90_000)
+    assert b.psf.dtype == torch.float32 and b.proximities.dtype == torch.float32
+    assert (a.psf - b.psf.double()).abs().max() < 1e-4 * a.psf.max()
+
+
+def test_deterministic_for_a_seed():
+    eye = Wavefront.from_zernike({(2, 0): 0.8, (3, 1): 0.2}, pupil_mm=5.0)
+    a, b = (psf_stack(eye, [0.0], 1.0, rays=10_000, seed=4) for _ in range(2))
+    c = psf_stack(eye, [0.0], 1.0, rays=10_000, seed=5)
+    assert torch.equal(a.psf, b.psf) and not torch.equal(a.psf, c.psf)
+
+
+def test_stratified_beats_random_sampling():
+    eye = Wavefront.from_zernike({(2, 0): 0.8, (3, 1): 0.2, (4, 0): 0.1}, pupil_mm=5.0)
+    ref = psf_stack(eye, [0.0], 1.0, rays=4_000_000, seed=99)
+    err = {}
+    for sampling in ("stratified", "random"):
+        st = psf_stack(eye, [0.0], 1.0, rays=40_000, sampling=sampling, size=ref.size)
+        err[sampling] = float((st.psf - ref.psf).abs().sum())
+    assert err["stratified"] < 0.5 * err["random"]
+
+
+def test_shift_refocuses_without_recomputing():
+    eye = Wavefront.from_refraction(-0.5, pupil_mm=4.0)
+    base = psf_stack(eye, [0.0, 0.5, 1.0, 1.5, 2.0], 1.0, rays=20_000)
+    moved = base.shift(1.0)
+    direct = psf_stack(eye, [1.0, 1.5, 2.0, 2.5, 3.0], 1.0, accommodation=1.0, rays=20_000)
+    assert torch.allclose(moved.proximities, direct.proximities)
+    assert torch.allclose(moved.psf, direct.psf, atol=1e-12) and moved.accommodation == 1.0
+
+
+def test_size_none_holds_every_depth():
+    eye = Wavefront.from_zernike({(3, -1): 0.5, (3, 3): 0.3}, pupil_mm=6.0)
+    st = psf_stack(eye, [0.0, 3.0], 1.0, rays=10_000)
+    assert min(st.meta["window_energy"]) > 1 - 1e-9
+    assert st.size % 2 == 1
+    small = psf_stack(eye, [0.0, 3.0], 1.0, rays=10_000, size=11)
+    assert min(small.meta["window_energy"]) < 0.9  # reported, not hidden
+
+
+def test_crop_keeps_requested_energy_and_centre():
+    eye = Wavefront.from_zernike({(2, 0): 0.5, (3, 1): 0.3}, pupil_mm=5.0)
+    st = psf_stack(eye, [0.0, 1.0], 1.0, method="wave")
+    c = st.crop(0.99)
+    assert c.size <= st.size and c.size % 2 == 1
+    o = (st.size - c.size) // 2
+    kept = st.psf[..., o:o + c.size, o:o + c.size].sum((-2, -1))
+    assert float(kept.min()) >= 0.99
+    assert torch.allclose(c.psf.sum((-2, -1)), torch.ones(2, 1, dtype=torch.float64))
+
+
+def test_chromatic_blue_focuses_nearer():
+    """LCA: with 555 nm as reference, 450 nm is 0.83 D myopic: sharpest near P = 0.83 D."""
+    eye = Wavefront.from_zernike({}, pupil_mm=4.0)
+    prox = torch.arange(0, 1.7, 0.083)
+    st = psf_stack(eye, prox, 1.0, wavelengths_nm=[450.0], rays=20_000)
+    best = float(prox[int(st.moments()["rms_radius"][:, 0].argmin())])
+    assert best == pytest.approx(1.00 - 0.17, abs=0.05)
+    rgb = psf_stack(eye, [0.0], 1.0, channels="rgb", rays=160_000)
+    r = rgb.moments()["rms_radius"][0]
+    assert float(r[1]) < float(r[0]) and float(r[1]) < float(r[2])  # green sharpest at infinity
+
+
+def test_reference_wavelength_is_settable():
+    """An aberrometer measuring at 840 nm: at 555 nm the eye is more myopic by R(840) - R(555)."""
+    from vrtorch import lca_diopters
+    eye = Wavefront.from_zernike({}, pupil_mm=4.0, wavelength_nm=840.0)
+    shift = lca_diopters(840.0) - lca_diopters(555.0)
+    st = psf_stack(eye, [0.0], 1.0, wavelengths_nm=[555.0], rays=100_000)
+    want = 4.0 * shift * MRAD_ARCMIN
+    assert disk_diameter_arcmin(st) == pytest.approx(want, rel=0.03)
+
+
+def test_stiles_crawford_narrows_defocus_blur():
+    """Weighting 10^(-0.041 r^2) shrinks <r^2> of a defocus disk to the weighted pupil moment."""
+    eye = Wavefront.from_zernike({}, pupil_mm=6.0)
+    st = psf_stack(eye, [2.0], 1.0, rays=250_000, stiles_crawford=True)
+    r = torch.linspace(0, 3, 30001, dtype=torch.float64)
+    w = 10 ** (-0.041 * r * r) * r
+    mean_r2 = float((w * r * r).sum() / w.sum())  # pupil radius moment, mm^2
+    want = math.sqrt(mean_r2) * 2.0 * MRAD_ARCMIN  # u = -D x
+    assert float(st.moments()["rms_radius"][0, 0]) == pytest.approx(want, rel=0.02)
+
+
+def test_thin_lens_blur_matches_circle_of_confusion():
+    cam = ThinLens(100.0, 2.8, 5.0, 36.0)
+    st = psf_stack(cam, [0.5], 1.0, rays=250_000)
+    want = cam.aperture_mm * abs(0.5 - 0.2) * MRAD_ARCMIN
+    assert disk_diameter_arcmin(st) == pytest.approx(want, rel=0.02)
+    assert cam.coc_mm(2.0) == pytest.approx(100.0 * want * ARCMIN_RAD, rel=1e-9)
+
+
+def test_save_load_round_trip(tmp_path):
+    eye = Wavefront.from_refraction(-1.0, pupil_mm=4.0)
+    st = psf_stack(eye, [0.0, 1.0], 1.0, channels="rgb", wavelengths_nm=[460, 550, 620], rays=9_000)
+    path = st.save(tmp_path / "stack.npz")
+    back = PSFStack.load(path)
+    assert torch.equal(back.psf, st.psf) and torch.equal(back.proximities, st.proximities)
+    assert back.channels == ("R", "G", "B") and back.meta == st.meta
+    assert back.pixel_arcmin == st.pixel_arcmin
+    assert not list(tmp_path.glob("*.part"))
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    (dict(proximities=[0.0, float("nan")]), "proximities: expected finite"),
+    (dict(proximities=[]), "at least one proximity"),
+    (dict(pixel_arcmin=0.0), "pixel_arcmin: expected a value in"),
+    (dict(method="magic"), "method: expected 'rays' or 'wave'"),
+    (dict(channels="cmyk"), "channels: expected 'mono' or 'rgb'"),
+    (dict(rays=0), "rays: expected a positive integer"),
+    (dict(size=10), "size: expected an odd PSF width"),
+    (dict(proximities=[40.0], pixel_arcmin=0.01), "use a coarser pixel_arcmin"),
+    (dict(pupil_mm=8.0), "cannot extrapolate"),
+    (dict(accommodation=-1.0), "accommodation: expected a value in"),
+])
+def test_bad_arguments_are_clear_errors(kwargs, match):
+    args = dict(optics=Wavefront.from_refraction(-1.0, pupil_mm=5.0), proximities=[0.0], pixel_arcmin=1.0)
+    args.update(kwargs)
+    with pytest.raises(OpticsError, match=match):
+        psf_stack(**args)

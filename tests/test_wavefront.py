@@ -1,0 +1,120 @@
+"""Wavefront: refraction test vectors and round trips, pupil rescale, defocus, RMS, errors."""
+import math
+
+import pytest
+import torch
+
+from vrtorch import OpticsError, Wavefront
+
+
+def test_refraction_test_vectors():
+    """PHYSICS.md: -3 D at 5 mm gives c_2^0 = +2.706 µm; S-6/C-3x102 gives (6.766, 1.748, 0.778)."""
+    assert Wavefront.from_refraction(-3.0, pupil_mm=5.0).coefficient(2, 0) == pytest.approx(2.706, abs=5e-4)
+    w = Wavefront.from_refraction(-6.0, -3.0, 102.0, pupil_mm=5.0)
+    assert w.coefficient(2, 0) == pytest.approx(6.766, abs=5e-4)
+    assert w.coefficient(2, 2) == pytest.approx(1.748, abs=5e-4)
+    assert w.coefficient(2, -2) == pytest.approx(0.778, abs=5e-4)
+
+
+@pytest.mark.parametrize("s,c,a", [(-3, 0, 0), (-6, -3, 102), (1.5, -0.75, 0), (0.25, -2, 179), (-1, -1, 45)])
+def test_refraction_round_trip(s, c, a):
+    r = Wavefront.from_refraction(s, c, a, pupil_mm=6.0).refraction()
+    assert (r.sphere, r.cylinder) == pytest.approx((s, c), abs=1e-9)
+    if c:
+        assert r.axis == pytest.approx(a % 180, abs=1e-7)
+    assert r.M == pytest.approx(s + c / 2) and r.method == "paraxial"
+
+
+def test_higher_order_refraction_uses_spherical_aberration():
+    w = Wavefront.from_zernike({(2, 0): 0.0, (4, 0): 0.1}, pupil_mm=6.0)
+    assert w.refraction().M == 0.0
+    assert w.refraction(higher_order=True).M == pytest.approx(12 * math.sqrt(5) * 0.1 / 9)
+
+
+def test_rescale_matches_closed_form():
+    """PHYSICS.md, truncated at 4th order: c_4^0' = e^4 c_4^0, c_2^0' = e^2 (c_2^0 - sqrt15 (1-e^2) c_4^0)."""
+    w = Wavefront.from_zernike({(2, 0): 0.5, (4, 0): 0.2, (3, 1): 0.1, (2, 2): -0.3}, pupil_mm=6.0)
+    for new in (6.0, 4.5, 3.0):
+        e = new / 6.0
+        r = w.rescale(new)
+        assert r.pupil_mm == new
+        assert r.coefficient(4, 0) == pytest.approx(e ** 4 * 0.2, abs=1e-12)
+        assert r.coefficient(2, 0) == pytest.approx(e ** 2 * (0.5 - math.sqrt(15) * (1 - e * e) * 0.2), abs=1e-12)
+
+
+def test_rescale_preserves_wavefront_values():
+    w = Wavefront.from_osa([0, 0.1, -0.2, 0.3, 1.0, -0.4, 0.05, 0.1, -0.2, 0.07, 0.02, 0, 0.1, 0, -0.03], pupil_mm=6.0)
+    r = w.rescale(4.0)
+    x = torch.tensor([0.0, 1.0, -1.5, 0.3], dtype=torch.float64)
+    y = torch.tensor([0.0, -0.5, 1.2, 1.9], dtype=torch.float64)
+    assert torch.allclose(r.evaluate(x, y), w.evaluate(x, y), atol=1e-12)
+
+
+def test_rescale_up_is_an_error_naming_both_sizes():
+    w = Wavefront.from_refraction(-1, pupil_mm=5.0)
+    with pytest.raises(OpticsError, match=r"5 mm pupil.*7 mm"):
+        w.rescale(7.0)
+
+
+def test_with_defocus_adds_to_spherical_equivalent():
+    w = Wavefront.from_refraction(-3.0, -1.0, 90, pupil_mm=5.0)
+    assert w.with_defocus(3.5).refraction().M == pytest.approx(-3.5 + 3.5)
+    # A -3 D myope looking at 33 cm (P = 3 D) with A = 0 has no defocus left.
+    m = Wavefront.from_refraction(-3.0, pupil_mm=5.0)
+    assert m.with_defocus(3.0).coefficient(2, 0) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_rms_is_root_mean_square_over_pupil():
+    w = Wavefront.from_zernike({(0, 0): 0.3, (1, 1): 0.2, (2, 0): 0.4, (3, -1): 0.1, (4, 0): 0.2}, pupil_mm=6.0)
+    g = torch.Generator().manual_seed(0)
+    r = torch.rand(400_000, generator=g, dtype=torch.float64).sqrt() * 3
+    t = torch.rand(400_000, generator=g, dtype=torch.float64) * 2 * math.pi
+    W = w.evaluate(r * torch.cos(t), r * torch.sin(t))
+    assert w.rms() == pytest.approx(float(W.square().mean().sqrt()), rel=5e-3)
+    assert w.rms(3) == pytest.approx(math.hypot(0.1, 0.2))
+    assert w.rms_by_order()[2] == pytest.approx(0.4)
+
+
+def test_gradient_is_ray_angle_in_mrad():
+    """Defocus of D diopters deviates the ray at (x, y) mm by -D (x, y) mrad (PHYSICS.md)."""
+    w = Wavefront.from_zernike({}, pupil_mm=6.0).with_defocus(2.0)
+    gx, gy = w.gradient(torch.tensor([1.5, 0.0]), torch.tensor([0.0, -2.0]))
+    assert torch.allclose(gx, torch.tensor([-3.0, 0.0], dtype=torch.float64), atol=1e-12)
+    assert torch.allclose(gy, torch.tensor([0.0, 4.0], dtype=torch.float64), atol=1e-12)
+    assert torch.isnan(w.evaluate(torch.tensor(3.5), torch.tensor(0.0)))
+
+
+def test_constructors_agree():
+    a = Wavefront.from_zernike({(2, 0): 1.0, (3, -1): 0.2, (3, 1): -0.1}, pupil_mm=5.0)
+    b = Wavefront.from_osa([0, 0, 0, 0, 1.0, 0, 0, 0.2, -0.1], pupil_mm=5.0)
+    c = Wavefront.from_noll([0, 0, 0, 1.0, 0, 0, 0.2, -0.1], pupil_mm=5.0)
+    assert torch.equal(a.coefficients, b.coefficients) and torch.equal(a.coefficients, c.coefficients)
+
+
+def test_immutable_and_inputs_not_aliased():
+    src = torch.tensor([0.0, 0.0, 0.0, 0.0, 1.0], dtype=torch.float64)
+    w = Wavefront(src, 5.0)
+    src[4] = 99.0
+    assert w.coefficient(2, 0) == 1.0
+    with pytest.raises(AttributeError):
+        w.pupil_mm = 3.0
+
+
+@pytest.mark.parametrize("pupil", [0.0, -2.0, float("nan"), 5000.0])
+def test_bad_pupil_is_an_error(pupil):
+    with pytest.raises(OpticsError, match="pupil_mm: expected a value in"):
+        Wavefront.from_refraction(-1.0, pupil_mm=pupil)
+
+
+def test_nan_coefficients_are_an_error():
+    with pytest.raises(OpticsError, match="non-finite"):
+        Wavefront.from_osa([0.0, float("nan"), 0.1], pupil_mm=5.0)
+    with pytest.raises(OpticsError, match="millimetres given as micrometres"):
+        Wavefront.from_osa([0.0, 0.0, 0.0, 0.0, 5000.0], pupil_mm=5.0)
+
+
+def test_float32_wavefront_stays_float32():
+    w = Wavefront.from_refraction(-2, -1, 30, pupil_mm=5.0, dtype=torch.float32)
+    assert w.dtype == torch.float32
+    assert w.evaluate(torch.tensor(1.0), torch.tensor(0.5)).dtype == torch.float32
+    assert w.rescale(4.0).coefficients.dtype == torch.float32
