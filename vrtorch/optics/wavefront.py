@@ -21,6 +21,7 @@ from vrtorch.optics.zernike import (
     noll_to_nm,
     num_terms,
     zernike_basis,
+    zernike_sum,
 )
 
 __all__ = ["Wavefront", "Refraction", "MAX_PUPIL_MM"]
@@ -51,7 +52,7 @@ class Refraction:
     def from_power_vector(cls, M: float, J0: float, J45: float, method: str = "paraxial"):
         J = math.hypot(J0, J45)
         axis = math.degrees(math.atan2(J45, J0) / 2) % 180.0 if J > 0 else 0.0
-        return cls(M + J, -2 * J, axis, M, J0, J45, method)
+        return cls(M + J, -2 * J + 0.0, axis, M, J0, J45, method)  # + 0.0: no '-0.00'
 
     def __str__(self) -> str:
         return f"{self.sphere:+.2f} / {self.cylinder:+.2f} x {self.axis:.0f}"
@@ -234,7 +235,7 @@ class Wavefront:
         R, T = torch.meshgrid(rho, theta, indexing="ij")
         x, y = R * torch.cos(T), R * torch.sin(T)
         Z = zernike_basis(N, x, y)  # (J, K, n_theta)
-        W_scaled = torch.einsum("j,jkt->kt", self.coefficients, zernike_basis(N, e * x, e * y))
+        W_scaled = zernike_sum(self.coefficients, e * x, e * y)
         w = w_rho[:, None] * (2 * math.pi / n_theta) / math.pi  # disk mean: (1/pi) int rho drho dtheta
         c = torch.einsum("jkt,kt->j", Z, W_scaled * w)
         return Wavefront(c, new, self.wavelength_nm)
@@ -243,18 +244,15 @@ class Wavefront:
         """Wavefront error W in µm at pupil points (mm; x right, y up);
         NaN outside the pupil. Output shape is the broadcast shape of x, y."""
         x, y, inside = self._unit(x_mm, y_mm)
-        W = torch.einsum("j,j...->...", self.coefficients, zernike_basis(self.max_order, x, y))
-        return torch.where(inside, W, torch.nan)
+        return torch.where(inside, zernike_sum(self.coefficients, x, y), torch.nan)
 
     def gradient(self, x_mm, y_mm) -> tuple[Tensor, Tensor]:
         """``(dW/dx, dW/dy)`` in mrad at pupil points (mm); NaN outside the pupil.
         This is the ray deviation ``u = grad W`` of PHYSICS.md."""
         x, y, inside = self._unit(x_mm, y_mm)
-        _, gx, gy = zernike_basis(self.max_order, x, y, grad=True)
+        _, gx, gy = zernike_sum(self.coefficients, x, y, grad=True)
         scale = 1.0 / self.radius_mm
-        gx = torch.einsum("j,j...->...", self.coefficients, gx) * scale
-        gy = torch.einsum("j,j...->...", self.coefficients, gy) * scale
-        return torch.where(inside, gx, torch.nan), torch.where(inside, gy, torch.nan)
+        return torch.where(inside, gx * scale, torch.nan), torch.where(inside, gy * scale, torch.nan)
 
     def rms(self, min_order: int = 0) -> float:
         """Root-mean-square over the pupil of the terms of order >= ``min_order``, µm

@@ -31,6 +31,7 @@ __all__ = [
     "zernike",
     "zernike_grad",
     "zernike_basis",
+    "zernike_sum",
 ]
 
 
@@ -134,8 +135,8 @@ def zernike(n: int, m: int, rho, theta) -> Tensor:
     Returns:
         Tensor of the broadcast shape, dtype and device of ``rho``.
 
-    >>> float(zernike(2, 0, torch.tensor(1.0), torch.tensor(0.0)))  # sqrt(3) (2 - 1)
-    1.7320508...
+    >>> round(float(zernike(2, 0, torch.tensor(1.0), torch.tensor(0.0))), 6)  # sqrt(3) (2 - 1)
+    1.732051
     """
     _check_nm(n, m)
     rho = _as_float(rho)
@@ -148,9 +149,10 @@ def zernike(n: int, m: int, rho, theta) -> Tensor:
     return _norm(n, m) * R[abs(m)] * ang
 
 
-def _cartesian_terms(terms, max_order, x, y, grad):
-    """Shared worker: evaluate the (n, m) terms listed (all of order <= max_order)
-    at Cartesian points; returns stacked (values[, d/dx, d/dy]) of shape (T, *x.shape)."""
+def _iter_terms(terms, x, y, grad):
+    """Evaluate the listed (n, m) terms at Cartesian points, yielding
+    ``(index, Z)`` or ``(index, Z, dZ/dx, dZ/dy)`` one term at a time, so that
+    callers can stack them or accumulate a weighted sum without holding all."""
     x, y = torch.broadcast_tensors(x, y)
     rho = torch.hypot(x, y)
     theta = torch.atan2(y, x)
@@ -158,23 +160,48 @@ def _cartesian_terms(terms, max_order, x, y, grad):
     by_order: dict[int, list[tuple[int, int]]] = {}
     for idx, (n, m) in enumerate(terms):
         by_order.setdefault(n, []).append((idx, m))
-    out = [[None] * len(terms) for _ in range(3 if grad else 1)]
-    for n, row in enumerate(_radial_rows(max_order, rho, grad)):
+    trig: dict[int, tuple[Tensor, Tensor]] = {}  # k -> (cos k theta, sin k theta)
+    for n, row in enumerate(_radial_rows(max(by_order, default=0), rho, grad)):
         for idx, m in by_order.get(n, ()):
             k = abs(m)
-            if m >= 0:
-                a, da = torch.cos(k * theta), -k * torch.sin(k * theta)
-            else:
-                a, da = torch.sin(k * theta), k * torch.cos(k * theta)
+            if k not in trig:
+                trig[k] = (torch.cos(k * theta), torch.sin(k * theta))
+            ck, sk = trig[k]
+            a, da = (ck, -k * sk) if m >= 0 else (sk, k * ck)  # angular factor, d/dtheta
             c = _norm(n, m)
-            out[0][idx] = c * row[0][k] * a
-            if grad:
-                dR, Q = row[1][k], row[2][k]
-                # d/dx = cos(t) d/drho - sin(t)/rho d/dtheta; R/rho = Q stays finite at 0.
-                out[1][idx] = c * (dR * a * cos_t - Q * da * sin_t)
-                out[2][idx] = c * (dR * a * sin_t + Q * da * cos_t)
+            if not grad:
+                yield idx, c * row[0][k] * a
+                continue
+            dR, Q = row[1][k], row[2][k]
+            # d/dx = cos(t) d/drho - sin(t)/rho d/dtheta; R/rho = Q stays finite at 0.
+            yield (idx, c * row[0][k] * a, c * (dR * a * cos_t - Q * da * sin_t),
+                   c * (dR * a * sin_t + Q * da * cos_t))
+
+
+def _cartesian_terms(terms, x, y, grad):
+    """Stack of the listed terms: (T, *S), or three such stacks with ``grad``."""
+    out = [[None] * len(terms) for _ in range(3 if grad else 1)]
+    for idx, *values in _iter_terms(terms, x, y, grad):
+        for o, v in zip(out, values):
+            o[idx] = v
     stacked = tuple(torch.stack(o) for o in out)
     return stacked if grad else stacked[0]
+
+
+def zernike_sum(coefficients: Tensor, x, y, *, grad: bool = False):
+    """``sum_j c_j Z_j`` (OSA order) at Cartesian unit-disk points, skipping zero
+    coefficients and never holding more than one term: ``W`` of shape S, or
+    ``(W, dW/dx, dW/dy)`` with ``grad``."""
+    x = _as_float(x, coefficients)
+    y = _as_float(y, coefficients)
+    x, y = torch.broadcast_tensors(x, y)
+    nonzero = [j for j, v in enumerate(coefficients.tolist()) if v != 0.0]
+    acc = [torch.zeros_like(x) for _ in range(3 if grad else 1)]
+    for idx, *values in _iter_terms([ansi_to_nm(j) for j in nonzero], x, y, grad):
+        c = coefficients[nonzero[idx]]
+        for a, v in zip(acc, values):
+            a.add_(v, alpha=float(c))
+    return tuple(acc) if grad else acc[0]
 
 
 def zernike_grad(n: int, m: int, x, y) -> tuple[Tensor, Tensor]:
@@ -188,7 +215,7 @@ def zernike_grad(n: int, m: int, x, y) -> tuple[Tensor, Tensor]:
     _check_nm(n, m)
     x = _as_float(x)
     y = _as_float(y, x)
-    _, gx, gy = _cartesian_terms([(n, m)], n, x, y, grad=True)
+    _, gx, gy = _cartesian_terms([(n, m)], x, y, grad=True)
     return gx[0], gy[0]
 
 
@@ -209,4 +236,4 @@ def zernike_basis(max_order: int, x, y, *, grad: bool = False):
     x = _as_float(x)
     y = _as_float(y, x)
     terms = [ansi_to_nm(j) for j in range(num_terms(max_order))]
-    return _cartesian_terms(terms, max_order, x, y, grad)
+    return _cartesian_terms(terms, x, y, grad)

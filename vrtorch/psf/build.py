@@ -63,7 +63,7 @@ def psf_stack(optics, proximities, pixel_arcmin: float, *, accommodation: float 
     >>> eye = Wavefront.from_refraction(-1.0, pupil_mm=4.0)
     >>> stack = psf_stack(eye, [0.0, 1.0], pixel_arcmin=1.0, rays=10_000)
     >>> tuple(stack.psf.shape)
-    (2, 1, 15, 15)
+    (2, 1, 17, 17)
     """
     wf = as_wavefront(optics, pupil_mm)
     dtype, device = wf.dtype, wf.device

@@ -1,0 +1,78 @@
+"""Pictures people would rather look at than read: PSF contact sheets."""
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from vrtorch.errors import ConfigError
+from vrtorch.psf.stack import PSFStack
+
+__all__ = ["psf_contact_sheet", "save_figure"]
+
+
+def save_figure(fig, path) -> Path:
+    """Save a matplotlib figure atomically (no truncated PNG on a crash)."""
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=path.suffix + ".part")
+    os.close(fd)
+    try:
+        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", dpi=fig.dpi)
+        os.replace(tmp, path)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+        plt.close(fig)
+    return path
+
+
+def psf_contact_sheet(stack: PSFStack, path, *, scale: str = "shared", gamma: float = 0.5,
+                      title: str | None = None, columns: int | None = None) -> Path:
+    """One labelled tile per depth (proximity in D and distance), x right, y up.
+
+    Args:
+        scale: ``"shared"`` (one intensity scale for all tiles, so blur is
+            comparable) or ``"tile"`` (each tile to its own peak).
+        gamma: display exponent applied after scaling (0.5 shows faint tails).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if scale not in ("shared", "tile"):
+        raise ConfigError(f"scale: expected 'shared' or 'tile', got {scale!r}")
+    psf = stack.psf.detach().double().cpu().numpy()  # (D, C, h, w)
+    D, C, h, w = psf.shape
+    cols = columns or min(D, math.ceil(math.sqrt(D * 1.6)))
+    rows = math.ceil(D / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(1.9 * cols, 2.1 * rows + 0.6), dpi=110,
+                             squeeze=False)
+    peak_all = psf.max()
+    half = (w // 2) * stack.pixel_arcmin
+    extent = (-half, half, -half, half)
+    for i, ax in enumerate(axes.flat):
+        ax.set_axis_off()
+        if i >= D:
+            continue
+        tile = psf[i] / (peak_all if scale == "shared" else psf[i].max())
+        tile = np.clip(tile, 0, 1) ** gamma
+        p = float(stack.proximities[i])
+        label = f"{p:.2f} D" + (f"  ({1 / p:.2g} m)" if p > 0 else "  (inf)")
+        if C == 1:
+            ax.imshow(tile[0], cmap="inferno", vmin=0, vmax=1, extent=extent, interpolation="nearest")
+        else:
+            ax.imshow(np.moveaxis(tile[:3], 0, -1), extent=extent, interpolation="nearest")
+        ax.set_title(label, fontsize=8)
+    fig.suptitle((title + "\n" if title else "")
+                 + f"{D} depths, {w}x{h} px at {stack.pixel_arcmin:g} arcmin/px "
+                 f"(tile width {2 * half:.3g} arcmin), accommodation {stack.accommodation:g} D, "
+                 f"{'shared' if scale == 'shared' else 'per-tile'} scale, gamma {gamma:g}",
+                 fontsize=8)
+    fig.tight_layout()
+    return save_figure(fig, path)
