@@ -36,7 +36,7 @@ def psf_stack(optics, proximities, pixel_arcmin: float, *, accommodation: float 
               wavelengths_nm=None, size: int | None = None, seed: int = 0,
               pupil_mm: float | None = None, stiles_crawford: bool = False,
               sampling: str = "stratified", display: str = DEFAULT_DISPLAY,
-              oversample: int | None = None) -> PSFStack:
+              oversample: int | None = None, chromatic_aberration: bool | None = None) -> PSFStack:
     """Depth PSFs of an eye or camera.
 
     Args:
@@ -56,6 +56,9 @@ def psf_stack(optics, proximities, pixel_arcmin: float, *, accommodation: float 
         seed: seed of the ray sampling (results are deterministic for a seed).
         pupil_mm: render with a smaller pupil than the measured one (exact rescale).
         stiles_crawford: apodise the pupil with 10^(-0.041 r^2).
+        chromatic_aberration: apply the eye's longitudinal chromatic aberration;
+            default True for an eye (Wavefront), False for a ThinLens (cameras
+            are achromatised), whose colour channels then differ by diffraction only.
 
     Returns:
         ``PSFStack`` with ``psf`` of shape (D, C, size, size), each slice summing to 1.
@@ -85,8 +88,10 @@ def psf_stack(optics, proximities, pixel_arcmin: float, *, accommodation: float 
         check_range("wavelengths_nm", v, 380.0, 780.0, "nm")
     weights = torch.as_tensor(channel_weights(channels, lam.numpy(), display), dtype=dtype,
                               device=device)  # (C, L)
+    if chromatic_aberration is None:
+        chromatic_aberration = not isinstance(optics, ThinLens)
     chroma = torch.as_tensor(lca_diopters(lam.numpy()) - lca_diopters(wf.wavelength_nm),
-                             dtype=dtype, device=device).reshape(-1)
+                             dtype=dtype, device=device).reshape(-1) * float(chromatic_aberration)
     # Slices ordered (depth, wavelength): defocus = P - A + R(lambda) - R(lambda_ref).
     defocus = ((prox - accommodation)[:, None] + chroma[None, :]).reshape(-1)
     D, L = prox.numel(), lam.numel()
@@ -107,6 +112,7 @@ def psf_stack(optics, proximities, pixel_arcmin: float, *, accommodation: float 
     meta = {"method": method, "channels": channels, "wavelengths_nm": lam.tolist(),
             "reference_nm": wf.wavelength_nm, "pupil_mm": wf.pupil_mm,
             "coefficients_um": wf.coefficients.tolist(), "stiles_crawford": stiles_crawford,
+            "chromatic_aberration": bool(chromatic_aberration),
             "seed": seed, "display": display if channels == "rgb" else None}
     if method == "rays":
         g = torch.Generator(device=device).manual_seed(seed)

@@ -1,0 +1,136 @@
+"""Batched convolution of many (crop, PSF) jobs: FFT, direct or copy.
+
+A job is a stack of channels ``(ch, h, w)`` and a PSF ``(ch or 1, k, k)`` (k
+odd, centred). Output is the true convolution (not correlation) over the same
+``(h, w)`` window, zero outside. FFT jobs are grouped by their FFT size (a
+product of small primes) and each group goes through one ``rfft2`` and one
+``irfft2`` call per memory chunk; kernels are transformed once per group and
+shared by every job (every image) that uses them.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+__all__ = ["ConvJob", "convolve_jobs", "fast_size", "DIRECT_MAX_KERNEL"]
+
+DIRECT_MAX_KERNEL = 7  # kernels up to 7x7 go direct: cheaper than two FFTs at any window size
+DELTA_TOL = 1e-7  # a PSF with this much energy off-centre or less is a copy
+
+
+def fast_size(n: int) -> int:
+    """Smallest m >= n whose only prime factors are 2, 3, 5 and 7 (fast FFT sizes)."""
+    m = max(1, n)
+    while True:
+        k = m
+        for p in (2, 3, 5, 7):
+            while k % p == 0:
+                k //= p
+        if k == 1:
+            return m
+        m += 1
+
+
+@dataclass
+class ConvJob:
+    """One layer crop of one image to convolve. ``kernel_id`` names the PSF so
+    jobs sharing it share its transform; results land in ``out``."""
+
+    data: Tensor  # (ch, h, w)
+    kernel: Tensor  # (ch or 1, k, k)
+    kernel_id: object
+    path: str = ""  # set by convolve_jobs: "fft", "direct" or "copy"
+    seconds: float = 0.0
+    out: Tensor | None = field(default=None, repr=False)
+
+
+def _path_for(kernel: Tensor) -> str:
+    k = kernel.shape[-1]
+    c = k // 2
+    if float(kernel[..., c, c].min()) >= 1 - DELTA_TOL:
+        return "copy"
+    return "direct" if k <= DIRECT_MAX_KERNEL else "fft"
+
+
+def _direct(job: ConvJob) -> Tensor:
+    ch = job.data.shape[0]
+    k = job.kernel.shape[-1]
+    # conv2d correlates; flipping the kernel makes it a convolution.
+    weight = job.kernel.flip(-1, -2).expand(ch, k, k)[:, None]
+    return F.conv2d(job.data[None], weight, padding=k // 2, groups=ch)[0]
+
+
+def convolve_jobs(jobs: list[ConvJob], *, memory_bytes: int = 1 << 30) -> list[ConvJob]:
+    """Convolve every job in place (``job.out``, ``job.path``, ``job.seconds``).
+
+    FFT work is chunked so that one chunk's complex spectra stay under
+    ``memory_bytes``; a job's time is its share (by area) of its chunk's time.
+    """
+    fft_groups: dict[tuple[int, int], list[ConvJob]] = {}
+    for job in jobs:
+        job.path = _path_for(job.kernel)
+        t0 = time.perf_counter()
+        if job.path == "copy":
+            job.out = job.data.clone()
+        elif job.path == "direct":
+            job.out = _direct(job)
+        else:
+            r = job.kernel.shape[-1] // 2
+            h, w = job.data.shape[-2:]
+            # Content may spread r beyond the crop; h + r keeps wrap-around outside the window.
+            fft_groups.setdefault((fast_size(h + r), fast_size(w + r)), []).append(job)
+            continue
+        job.seconds = time.perf_counter() - t0
+
+    for (n1, n2), group in fft_groups.items():
+        spectra: dict[object, Tensor] = {}
+        per_channel = 8 * n1 * (n2 // 2 + 1) * (2 if group[0].data.dtype == torch.float64 else 1)
+        budget = max(1, memory_bytes // (3 * per_channel))  # input, product and output spectra
+        chunk: list[ConvJob] = []
+        for job in group + [None]:
+            if job is not None and (not chunk or sum(j.data.shape[0] for j in chunk)
+                                    + job.data.shape[0] <= budget):
+                chunk.append(job)
+                continue
+            _fft_chunk(chunk, n1, n2, spectra)
+            chunk = [job] if job is not None else []
+    return jobs
+
+
+def _kernel_spectrum(kernel: Tensor, n1: int, n2: int) -> Tensor:
+    """rfft2 of the kernel placed with its centre at index (0, 0) (circular shift)."""
+    k = kernel.shape[-1]
+    r = k // 2
+    padded = kernel.new_zeros(kernel.shape[:-2] + (n1, n2))
+    padded[..., :k, :k] = kernel
+    return torch.fft.rfft2(padded.roll((-r, -r), dims=(-2, -1)))
+
+
+def _fft_chunk(chunk: list[ConvJob], n1: int, n2: int, spectra: dict) -> None:
+    t0 = time.perf_counter()
+    sizes = [j.data.shape for j in chunk]
+    ch_total = sum(s[0] for s in sizes)
+    batch = chunk[0].data.new_zeros((ch_total, n1, n2))
+    kernels = []
+    row = 0
+    for job in chunk:
+        ch, h, w = job.data.shape
+        batch[row:row + ch, :h, :w] = job.data
+        if job.kernel_id not in spectra:
+            spectra[job.kernel_id] = _kernel_spectrum(job.kernel, n1, n2)
+        kernels.append(spectra[job.kernel_id].expand(ch, -1, -1))
+        row += ch
+    out = torch.fft.irfft2(torch.fft.rfft2(batch) * torch.cat(kernels), s=(n1, n2))
+    elapsed = time.perf_counter() - t0
+    area = sum(s[0] * s[1] * s[2] for s in sizes)
+    row = 0
+    for job in chunk:
+        ch, h, w = job.data.shape
+        job.out = out[row:row + ch, :h, :w]
+        job.seconds = elapsed * (ch * h * w) / area
+        job.path = "fft"
+        row += ch

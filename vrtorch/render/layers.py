@@ -1,0 +1,100 @@
+"""Depth layers at constant dioptric spacing, pixel assignment and occlusion fill.
+
+Layer k sits at proximity ``anchor + k * spacing``; the anchor is the eye's far
+point under its accommodation, so in-focus content falls exactly on a layer.
+A pixel at proximity P has layer coordinate ``t = (P - anchor) / spacing``:
+soft assignment gives layers floor(t) and floor(t) + 1 linear weights (no
+banding), hard assignment gives round(t) weight 1 (the seed's method).
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+__all__ = ["layer_coordinate", "layer_weight", "used_layers", "occlusion_fill", "bounding_box"]
+
+
+def layer_coordinate(proximity: Tensor, anchor: float, spacing: float) -> Tensor:
+    """``t = (P - anchor) / spacing``, same shape as ``proximity``."""
+    return (proximity - anchor) / spacing
+
+
+def used_layers(t: Tensor, soft: bool) -> list[int]:
+    """Indices of layers that receive any weight, ascending."""
+    if soft:
+        lo = torch.floor(t)
+        ks = torch.cat([lo.unique(), (lo[t > lo] + 1).unique()]).unique()  # k + 1 only if t > k
+    else:
+        ks = torch.round(t).unique()
+    return [int(k) for k in ks.tolist()]
+
+
+def layer_weight(t: Tensor, k: int, soft: bool) -> Tensor:
+    """Weight of layer k at every pixel: ``max(0, 1 - |t - k|)`` (soft) or
+    ``round(t) == k`` (hard). Weights of all layers sum to 1 at every pixel."""
+    if soft:
+        return (1 - (t - k).abs()).clamp_min(0)
+    return (torch.round(t) == k).to(t.dtype)
+
+
+def bounding_box(mask: Tensor, margin: int) -> tuple[int, int, int, int] | None:
+    """``(y0, y1, x0, x1)`` of the non-zero pixels of a (H, W) mask grown by
+    ``margin`` and clipped to the mask; None if the mask is empty."""
+    rows = torch.nonzero(mask.any(dim=1)).flatten()
+    if rows.numel() == 0:
+        return None
+    cols = torch.nonzero(mask.any(dim=0)).flatten()
+    H, W = mask.shape
+    return (max(0, int(rows[0]) - margin), min(H, int(rows[-1]) + 1 + margin),
+            max(0, int(cols[0]) - margin), min(W, int(cols[-1]) + 1 + margin))
+
+
+def _dilate(mask: Tensor, radius: int) -> Tensor:
+    """Square dilation of a (H, W) float mask, separable max-pooling."""
+    if radius <= 0:
+        return mask
+    k = 2 * radius + 1
+    m = F.max_pool2d(mask[None, None], (1, k), stride=1, padding=(0, radius))
+    return F.max_pool2d(m, (k, 1), stride=1, padding=(radius, 0))[0, 0]
+
+
+def _smooth(x: Tensor, radius: int) -> Tensor:
+    """Wide, cheap low-pass of (ch, H, W): area-downsample, 3x3 blur, bilinear
+    upsample. Only used for fill colours hidden behind nearer layers."""
+    H, W = x.shape[-2:]
+    f = max(1, radius // 2)
+    small = F.avg_pool2d(x[None], f, stride=f, ceil_mode=True) if f > 1 else x[None]
+    small = F.avg_pool2d(F.pad(small, (1, 1, 1, 1), mode="replicate"), 3, stride=1)
+    return F.interpolate(small, size=(H, W), mode="bilinear", align_corners=False)[0]
+
+
+def occlusion_fill(colour: Tensor, weight: Tensor, hidden: Tensor, radius: int) -> tuple[Tensor, Tensor]:
+    """Extend a layer behind nearer layers so that blur can spread from behind occluders.
+
+    Args:
+        colour: (C, H, W) image colour (not premultiplied).
+        weight: (H, W) this layer's weight w.
+        hidden: (H, W) total weight of nearer layers at each pixel (<= 1 - w).
+        radius: how far (pixels) the layer is extended beyond its own pixels:
+            its own blur radius plus the nearer layers' (the band through which
+            anything behind a blurred edge can be seen).
+
+    Returns:
+        ``(premultiplied (C, H, W), coverage (H, W))``: ``w * colour`` plus, in
+        the hidden part of a band of ``radius`` around the layer, its own
+        colour (where it has some weight) or the normalised local average of it.
+    """
+    own = weight > 0
+    band = _dilate(own.to(weight.dtype), radius) * hidden
+    premult = weight * colour
+    if not bool((band > 0).any()):
+        return premult, weight
+    avg = _smooth(torch.cat([premult, weight[None]]), radius)
+    # Where even the wide average saw none of the layer, its mean colour stands in.
+    mean = premult.sum((-2, -1), keepdim=True) / weight.sum()
+    local = torch.where(avg[-1:] > 1e-6, avg[:-1] / avg[-1:].clamp_min(1e-6), mean)
+    fill = torch.where(own, colour, local)
+    return premult + band * fill, weight + band

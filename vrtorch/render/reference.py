@@ -1,0 +1,69 @@
+"""render_reference(): slow and exact scattering, the yardstick of render().
+
+Every pixel is scattered with the PSF at its own proximity (quantised to a
+step far finer than render's layers, default 1/16 of a blur-diameter pixel),
+with uncropped PSFs, no layers, no assignment weights, no fill and no
+normalisation: ``out = sum_x I(x) PSF_{P(x)}(. - x)``. It models no
+occlusion, so it is the truth for occlusion-free scenes only.
+"""
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from vrtorch.errors import ConfigError
+from vrtorch.optics.camera import ThinLens
+from vrtorch.psf import as_wavefront, psf_stack
+from vrtorch.psf.stack import ARCMIN_RAD
+from vrtorch.render.convolve import ConvJob, convolve_jobs
+from vrtorch.render.pipeline import QUALITY, _check_inputs, pixel_arcmin_for, proximity_map
+
+__all__ = ["render_reference"]
+
+
+def render_reference(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float,
+                     accommodation: float = 0.0, pupil_mm: float | None = None,
+                     proximity_step: float | None = None, method: str = "rays",
+                     channels: str | None = None, quality: str = "default",
+                     generator: torch.Generator | None = None) -> Tensor:
+    """Reference rendering, same arguments as :func:`vrtorch.render` (a PSFStack
+    is not accepted: the reference needs a PSF at every pixel's proximity).
+
+    ``proximity_step`` (diopters) quantises proximities; default 1/16 of the
+    step whose blur-diameter change is one pixel. Returns (B, C, H, W).
+    """
+    _check_inputs(image, depth_m)
+    if quality not in QUALITY:
+        raise ConfigError(f"quality: expected one of {sorted(QUALITY)}, got {quality!r}")
+    B, C, H, W = image.shape
+    dtype = image.dtype
+    pixel_arcmin = pixel_arcmin_for(fov_deg, W)
+    prox = proximity_map(depth_m.to(dtype))
+    wf = as_wavefront(optics, pupil_mm).to(dtype=dtype, device=image.device)
+    is_eye = not isinstance(optics, ThinLens)
+    if channels is None:
+        channels = "rgb" if (C == 3 and is_eye) else "mono"
+    step = proximity_step or pixel_arcmin * ARCMIN_RAD * 1e3 / wf.pupil_mm / 16
+    q = torch.round(prox / step)
+    levels = q.unique()
+    seed = 0 if generator is None else int(torch.randint(2 ** 31 - 1, (1,), generator=generator))
+    stack = psf_stack(wf, (levels * step).tolist(), pixel_arcmin, accommodation=accommodation,
+                      method=method, rays=QUALITY[quality][1], channels=channels, seed=seed,
+                      chromatic_aberration=is_eye)
+    r = stack.size // 2
+    mode = "reflect" if r < min(H, W) else "replicate"
+    padded = F.pad(image, (r,) * 4, mode=mode)
+    q_pad = F.pad(q, (r,) * 4, mode=mode)
+    out = torch.zeros_like(padded)
+    for b in range(B):
+        jobs = []
+        for i, level in enumerate(levels.tolist()):
+            mask = (q_pad[b] == level).to(dtype)
+            if not bool(mask.any()):
+                continue
+            kernel = stack.psf[i] if stack.psf.shape[1] == C else stack.psf[i].expand(C, -1, -1)
+            jobs.append(ConvJob(padded[b] * mask, kernel, kernel_id=i))
+        for job in convolve_jobs(jobs):
+            out[b] += job.out
+    return out[..., r:r + H, r:r + W]
