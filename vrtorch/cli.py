@@ -17,6 +17,8 @@ from pathlib import Path
 from vrtorch.errors import ConfigError, VrtorchError
 
 DEFAULT_PATIENT = "builtin:thibos-average"
+DEFAULT_RENDER_PATIENTS = ("builtin:emmetrope", "builtin:myope-3d", "builtin:presbyope",
+                           "builtin:keratoconus")
 
 
 def parse_range(text: str) -> list[float]:
@@ -85,6 +87,69 @@ def cmd_psf(args) -> int:
     return 0
 
 
+def _parse_camera(text: str, focus_m: float | None, sensor_mm: float):
+    from vrtorch.optics.camera import ThinLens
+
+    try:
+        focal, f_number = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise ConfigError(f"--camera: expected FOCAL_MM:F_NUMBER such as 50:2.8, got {text!r}") from None
+    if focus_m is None:
+        raise ConfigError("--camera: a camera needs a focus distance (--focus-m)")
+    return ThinLens(focal, f_number, focus_m, sensor_mm)
+
+
+def cmd_render(args) -> int:
+    from tqdm import tqdm
+
+    from vrtorch.config.loading import load_patient
+    from vrtorch.config.scenes import load_scene
+    from vrtorch.figures import comparison_sheet
+    from vrtorch.io.images import write_image
+    from vrtorch.render import render
+
+    scene = load_scene(args.scene, depth=args.depth, fov_deg=args.fov_deg, depth_kind=args.depth_kind,
+                       depth_scale_m=args.depth_scale_m, width=args.width, height=args.height)
+    out = Path(args.output)
+    bits = args.bits or scene.source_bits or 8
+    # (caption, file stem, optics, accommodation, pupil)
+    views = []
+    if args.camera:
+        cam = _parse_camera(args.camera, args.focus_m, args.sensor_mm)
+        views.append((f"camera {cam.focal_mm:g} mm f/{cam.f_number:g}, focus {cam.focus_m:g} m",
+                      f"camera-{cam.focal_mm:g}mm-f{cam.f_number:g}", cam, 0.0, None))
+    for spec in args.patient or (() if args.camera else DEFAULT_RENDER_PATIENTS):
+        patient = load_patient(spec)
+        eye = patient.wavefront if args.pupil_mm is None else patient.wavefront.rescale(args.pupil_mm)
+        if args.focus_m is not None:
+            acc, note = eye.accommodation_for(args.focus_m, patient.accommodation_max_d)
+            focus = f"focus {args.focus_m:g} m"
+        else:
+            acc, note, focus = args.accommodation, "", f"accommodation {args.accommodation:g} D"
+        if note:
+            print(f"{patient.name}: {note}")
+        views.append((f"{patient.name} ({eye.refraction()}), {eye.pupil_mm:g} mm, {focus}",
+                      patient.name, eye, acc, None))
+    panels = [(f"{scene.name} as drawn (pinhole)", scene.image[0])]
+    written = []
+    for caption, stem, optics, acc, _ in tqdm(views, desc="render", unit="view",
+                                              disable=len(views) < 2 or None):
+        result = render(scene.image, scene.depth_m, optics, fov_deg=scene.fov_deg,
+                        accommodation=acc, method=args.method, channels=args.channels,
+                        quality=args.quality, assignment=args.assignment,
+                        layer_spacing=args.layer_spacing)
+        print(f"== {caption}")
+        print(result.report)
+        written.append(write_image(out / f"{scene.name}_{stem}.png", result.image[0], bits=bits))
+        panels.append((caption, result.image[0]))
+    written.append(comparison_sheet(panels, out / "comparison.png",
+                                    title=f"{scene.name}: {scene.width}x{scene.height} px, "
+                                          f"{scene.fov_deg:g} deg field"))
+    for f in written:
+        print(f"  wrote {f}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vrtorch", description="Vision-realistic rendering.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -109,6 +174,36 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gamma", type=float, default=0.5, help="contact-sheet display gamma")
     p.add_argument("-o", "--output", default="out/psf", help="output folder (default out/psf)")
     p.set_defaults(run=cmd_psf)
+
+    r = sub.add_parser("render", help="render a scene through eyes or a camera")
+    r.add_argument("--scene", default="builtin:room",
+                   help="builtin:room|dof|tumbling-e, a scene YAML, or an image (with --depth, "
+                        "--fov-deg); default builtin:room")
+    r.add_argument("--depth", help="depth map for an image scene (EXR/TIFF metres, PNG with --depth-scale-m)")
+    r.add_argument("--depth-kind", choices=("metres", "diopters"), default="metres")
+    r.add_argument("--depth-scale-m", type=float, default=None, help="metres per count of an integer depth map")
+    r.add_argument("--fov-deg", type=float, default=None, help="horizontal field of view of an image scene")
+    r.add_argument("--width", type=int, default=None, help="size of a built-in scene, px")
+    r.add_argument("--height", type=int, default=None)
+    r.add_argument("--patient", action="append",
+                   help="patient YAML or builtin:NAME, repeatable (default: "
+                        + ", ".join(DEFAULT_RENDER_PATIENTS) + ")")
+    r.add_argument("--camera", help="thin-lens camera FOCAL_MM:F_NUMBER (needs --focus-m)")
+    r.add_argument("--sensor-mm", type=float, default=36.0, help="camera sensor width, mm")
+    r.add_argument("--pupil-mm", type=float, default=None, help="render pupil, mm (default: measured)")
+    r.add_argument("--focus-m", type=float, default=None,
+                   help="distance the eye focuses on (accommodation within its amplitude) or the camera focus")
+    r.add_argument("--accommodation", type=float, default=0.0, help="diopters, when --focus-m is not given")
+    r.add_argument("--method", choices=("rays", "wave"), default="rays")
+    r.add_argument("--channels", choices=("mono", "rgb"), default=None,
+                   help="PSF channels (default rgb for eyes: chromatic aberration)")
+    r.add_argument("--quality", choices=("draft", "default", "high"), default="default")
+    r.add_argument("--assignment", choices=("soft", "hard"), default="soft")
+    r.add_argument("--layer-spacing", type=float, default=None, help="diopters between layers")
+    r.add_argument("--bits", type=int, choices=(8, 16), default=None,
+                   help="PNG bit depth (default: the input's, 8 for built-in scenes)")
+    r.add_argument("-o", "--output", default="out/render", help="output folder (default out/render)")
+    r.set_defaults(run=cmd_render)
     return parser
 
 

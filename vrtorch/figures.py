@@ -11,7 +11,7 @@ import numpy as np
 from vrtorch.errors import ConfigError
 from vrtorch.psf.stack import PSFStack
 
-__all__ = ["psf_contact_sheet", "save_figure"]
+__all__ = ["comparison_sheet", "psf_contact_sheet", "save_figure"]
 
 
 def save_figure(fig, path) -> Path:
@@ -74,5 +74,38 @@ def psf_contact_sheet(stack: PSFStack, path, *, scale: str = "shared", gamma: fl
                  f"(tile width {2 * half:.3g} arcmin), accommodation {stack.accommodation:g} D, "
                  f"{'shared' if scale == 'shared' else 'per-tile'} scale, gamma {gamma:g}",
                  fontsize=8)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def comparison_sheet(panels: list[tuple[str, object]], path, *, title: str | None = None,
+                     columns: int | None = None) -> Path:
+    """Side-by-side renderings: ``panels`` is a list of ``(caption, image)`` with
+    image (3, H, W) or (1, 3, H, W) linear light; shown sRGB-encoded (clipped
+    to [0, 1] for display)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from vrtorch._colour import import_colour
+
+    colour = import_colour()
+    n = len(panels)
+    cols = columns or min(n, 3)
+    rows = math.ceil(n / cols)
+    h, w = np.asarray(panels[0][1].detach().cpu()).shape[-2:]
+    tile_w = 4.2
+    fig, axes = plt.subplots(rows, cols, figsize=(tile_w * cols, tile_w * h / w * rows + 0.5 * rows + 0.4),
+                             dpi=120, squeeze=False)
+    for ax in axes.flat:
+        ax.set_axis_off()
+    for ax, (caption, img) in zip(axes.flat, panels):
+        arr = np.asarray(img.detach().cpu().double()).reshape(-1, h, w)[:3]
+        rgb = colour.models.eotf_inverse_sRGB(np.clip(np.moveaxis(arr, 0, -1), 0, 1))
+        ax.imshow(rgb, interpolation="lanczos")
+        ax.set_title(caption, fontsize=8)
+    if title:
+        fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     return save_figure(fig, path)

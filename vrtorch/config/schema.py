@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import re
 from functools import partial
-from typing import Annotated, Any, Optional
+from typing import Annotated, Any, Literal, Optional
 
 from pydantic import (
     AfterValidator,
@@ -55,6 +55,8 @@ __all__ = [
     "ConfigModel",
     "RefractionConfig",
     "PatientConfig",
+    "DepthConfig",
+    "SceneConfig",
     "bounded",
     "parse_zernike_key",
     "zernike_terms",
@@ -205,3 +207,25 @@ class PatientConfig(ConfigModel):
                         "with `zernike`")
         return self
 
+
+
+# ---------------------------------------------------------------- scenes
+
+class DepthConfig(ConfigModel):
+    """A depth map file: metres (float EXR/TIFF, or integers times ``scale_m``) or diopters."""
+
+    path: str
+    kind: Literal["metres", "diopters"] = "metres"
+    scale_m: bounded(1e-9, 1e6, "m per count") | None = None
+    channel: str | None = None
+
+
+class SceneConfig(ConfigModel):
+    """A scene file: an image with its depth map and field of view. Paths are
+    relative to the scene file."""
+
+    name: str
+    description: str = ""
+    image: str
+    depth: DepthConfig
+    fov_deg: bounded(0.1, 179.0, "degrees")

@@ -211,6 +211,18 @@ class Wavefront:
         c[nm_to_ansi(2, 0)] -= diopters * self.radius_mm ** 2 / (4 * SQRT3)
         return Wavefront(c, self.pupil_mm, self.wavelength_nm)
 
+    def accommodation_for(self, distance_m: float, amplitude_d: float | None = None) -> tuple[float, str]:
+        """Accommodation (D) that brings ``distance_m`` (``inf`` allowed) onto the
+        eye's far point, ``A = 1 / d + M``, limited to ``[0, amplitude_d]``, and a
+        note saying when the eye could not reach it ('' otherwise)."""
+        want = (0.0 if math.isinf(distance_m) else 1.0 / distance_m) + self.refraction().M
+        top = math.inf if amplitude_d is None else amplitude_d
+        got = min(max(want, 0.0), top)
+        if got == want:
+            return got, ""
+        reason = "beyond the far point" if want < 0 else f"needs {want:.2f} D, amplitude {top:.2f} D"
+        return got, f"cannot focus {distance_m:g} m ({reason}); accommodating {got:.2f} D"
+
     def rescale(self, pupil_mm: float) -> Wavefront:
         """Coefficients for a smaller (or equal) pupil, by exact projection.
 

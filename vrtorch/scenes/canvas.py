@@ -122,6 +122,8 @@ class Scene:
         description: what is where, with distances and chart acuities.
         objects: the placed objects with their depths and image boxes.
         chart_rows: the drawn acuity-chart rows (empty if the scene has no chart).
+        source_bits: bit depth of the image file a scene was read from (None
+            for procedural scenes); renderings are written at the same depth.
     """
 
     name: str
@@ -131,6 +133,7 @@ class Scene:
     description: str
     objects: tuple[SceneObject, ...] = ()
     chart_rows: tuple[ChartRow, ...] = ()
+    source_bits: int | None = None
 
     @property
     def height(self) -> int:
