@@ -226,7 +226,7 @@ def test_save_load_round_trip(tmp_path):
     assert torch.equal(back.psf, st.psf) and torch.equal(back.proximities, st.proximities)
     assert back.channels == ("R", "G", "B") and back.meta == st.meta
     assert back.pixel_arcmin == st.pixel_arcmin
-    assert not list(tmp_path.glob("*.part"))
+    assert [p.name for p in tmp_path.iterdir()] == ["stack.npz"]  # no temporary left
 
 
 @pytest.mark.parametrize("kwargs,match", [

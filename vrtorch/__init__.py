@@ -11,8 +11,11 @@ from vrtorch.errors import (
     ShapeError,
     VrtorchError,
 )
+from vrtorch.config.loading import Patient, load_patient, patient_names
+from vrtorch.config.scenes import load_scene
 from vrtorch.optics.camera import ThinLens
 from vrtorch.optics.chromatic import channel_weights, lca_diopters
+from vrtorch.optics.population import random_eye, thibos_mean_eye
 from vrtorch.optics.wavefront import Refraction, Wavefront
 from vrtorch.psf import PSFStack, as_wavefront, psf_stack
 from vrtorch.optics.zernike import (
@@ -24,12 +27,18 @@ from vrtorch.optics.zernike import (
     zernike,
     zernike_basis,
     zernike_grad,
+    zernike_sum,
 )
+from vrtorch.render import RenderReport, RenderResult, render
+from vrtorch.render.reference import render_reference
 
 __version__ = "0.1.0"
 
 __all__ = [
     "ConfigError",
+    "Patient",
+    "RenderReport",
+    "RenderResult",
     "ImageIOError",
     "OpticsError",
     "PSFStack",
@@ -42,12 +51,20 @@ __all__ = [
     "as_wavefront",
     "channel_weights",
     "lca_diopters",
+    "load_patient",
+    "load_scene",
     "nm_to_ansi",
     "nm_to_noll",
     "noll_to_nm",
     "num_terms",
+    "patient_names",
     "psf_stack",
+    "random_eye",
+    "render",
+    "render_reference",
+    "thibos_mean_eye",
     "zernike",
     "zernike_basis",
     "zernike_grad",
+    "zernike_sum",
 ]

@@ -17,6 +17,6 @@ image_shape: [1200, 1200]  # rows, cols; default grid * pitch / pixel
 centroiding:           # find_centroids options (all optional, these are the defaults)
   threshold: 0.2       # fraction of each spot's peak removed before the centre of mass
   background: local    # local (window border median), global (image median) or a number
-  min_snr: 5.0         # a spot's peak must exceed min_snr x the MAD noise ...
-  min_peak_fraction: 0.1   # ... and this fraction of the typical (90th percentile) peak
+  min_snr: 6.0         # a spot's best 3x3 pixel sum must exceed min_snr x its noise ...
+  min_peak_fraction: 0.1   # ... and this fraction of the typical (90th percentile) sum
   edge_fraction: 0.02  # spot weight on the window border above this fraction: "clipped"

@@ -18,7 +18,6 @@ and turned into an ``ImageIOError`` naming the path and OpenImageIO's reason.
 from __future__ import annotations
 
 import os
-import secrets
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,6 +27,7 @@ import torch
 
 from vrtorch._colour import import_colour
 from vrtorch.errors import ImageIOError, ShapeError, check_finite, check_shape
+from vrtorch.io.atomic import atomic_path
 
 colour = import_colour()
 
@@ -280,16 +280,10 @@ def write_image(path, pixels, *, bits: int | None = None, channel_names=None,
 
 
 def _write_atomic(path: Path, fmt: str, spec: oiio.ImageSpec, data: np.ndarray) -> None:
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise ImageIOError(f"{path}: cannot create folder {path.parent}: {e.strerror}") from e
-    # Hidden, random name beside the target: same file system, so os.replace is atomic.
-    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
-    out = oiio.ImageOutput.create(fmt)  # by format name, as tmp's extension says nothing
+    out = oiio.ImageOutput.create(fmt)  # by format name: the temporary's extension says nothing
     if out is None:
         raise ImageIOError(f"{path}: no OpenImageIO writer for {fmt}: {_reason()}")
-    try:
+    with atomic_path(path) as tmp:
         if not out.open(str(tmp), spec):
             raise ImageIOError(f"{path}: cannot open for writing: {_reason(out)}")
         if not out.write_image(data):
@@ -298,13 +292,6 @@ def _write_atomic(path: Path, fmt: str, spec: oiio.ImageSpec, data: np.ndarray) 
             raise ImageIOError(f"{path}: cannot write pixels: {reason}")
         if not out.close():
             raise ImageIOError(f"{path}: error finishing the file: {_reason(out)}")
-        os.replace(tmp, path)
-    except BaseException as e:
-        tmp.unlink(missing_ok=True)
-        if isinstance(e, OSError) and not isinstance(e, ImageIOError):
-            raise ImageIOError(f"{path}: cannot move the written file into place: "
-                               f"{e.strerror}") from e
-        raise
 
 
 def write_like(path, pixels, like: Image, *, bits: int | None = None,

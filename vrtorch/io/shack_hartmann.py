@@ -26,8 +26,7 @@ import io as _io
 import json
 import math
 import os
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Annotated, Any, Literal, Optional, Union
 
@@ -330,9 +329,14 @@ def write_slopes(path: str | os.PathLike, positions_mm, slopes_mrad, *,
         if v is not None:
             lines.append(f"# {key}: {float(v):g}")
     lines.append(",".join(_POS_COLUMNS + _SLOPE_COLUMNS))
-    fmt = lambda v: "" if not math.isfinite(v) else f"{v:.6f}"  # noqa: E731
+    def fmt(v: float) -> str:
+        if not math.isfinite(v):
+            return ""
+        text = f"{v:.6f}"
+        return text[1:] if text.startswith("-") and float(text) == 0 else text  # no "-0.000000"
+
     for (x, y), (sx, sy) in zip(pos.tolist(), s.tolist()):
-        lines.append(f"{x:.6f},{y:.6f},{fmt(sx)},{fmt(sy)}")
+        lines.append(f"{fmt(x)},{fmt(y)},{fmt(sx)},{fmt(sy)}")
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path
@@ -348,7 +352,7 @@ class CentroidingConfig(ConfigModel):
 
     threshold: bounded(0.0, 0.99) = 0.2
     background: Union[Literal["local", "global"], bounded(0.0, 1e9)] = "local"
-    min_snr: bounded(0.0, 1e6) = 5.0
+    min_snr: bounded(0.0, 1e6) = 6.0
     min_peak_fraction: bounded(0.0, 1.0) = 0.1
     edge_fraction: bounded(0.0, 1.0) = 0.02
 
@@ -530,7 +534,6 @@ def fit_measurement(path: str | os.PathLike, geometry_path: str | os.PathLike | 
                               f"{path.suffix or 'no suffix'!r}")
     except (ConfigError, OpticsError, ImageIOError) as e:
         raise _prefixed(path, e) from None
-    from dataclasses import replace
     return replace(fit, source=str(path))
 
 
@@ -781,19 +784,18 @@ def plot_fit(fit: SHFit, path_png: str | os.PathLike, *, title: str | None = Non
         _panel_image(fig.add_subplot(gs[0, 0]), fit, Circle)
         _panel_closeup(fig.add_subplot(gs[0, 1]), fit, plt)
         _panel_slopes(fig.add_subplot(gs[0, 2]), fit, Circle)
-    else:
+        right = gs[1, 2].subgridspec(2, 1, height_ratios=[1.25, 2])
+        tax, cax = fig.add_subplot(right[0]), fig.add_subplot(right[1])
+    else:  # no image: slopes and residuals on top, the summary beside them
         _panel_slopes(fig.add_subplot(gs[0, 0]), fit, Circle)
         _panel_slopes(fig.add_subplot(gs[0, 1]), fit, Circle, residual=True)
-        blank = fig.add_subplot(gs[0, 2])
-        blank.set_axis_off()
+        tax, cax = fig.add_subplot(gs[0, 2]), fig.add_subplot(gs[1, 2])
     _panel_map(fig, fig.add_subplot(gs[1, 0]), fit, 0, "fitted wavefront W", Circle)
     _panel_map(fig, fig.add_subplot(gs[1, 1]), fit, 3, "higher-order part (n >= 3)", Circle)
-    right = gs[1, 2].subgridspec(2, 1, height_ratios=[1.25, 2])
-    tax = fig.add_subplot(right[0])
     tax.set_axis_off()
-    tax.text(0.0, 1.05, _summary_text(fit), ha="left", va="top", fontsize=9, family="monospace",
-             transform=tax.transAxes)
-    _panel_coefficients(fig.add_subplot(right[1]), fit)
+    tax.text(0.0, 1.05 if fit.image is not None else 0.9, _summary_text(fit), ha="left", va="top",
+             fontsize=9, family="monospace", transform=tax.transAxes)
+    _panel_coefficients(cax, fit)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=90)
     plt.close(fig)

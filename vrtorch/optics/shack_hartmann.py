@@ -39,9 +39,16 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from vrtorch.errors import ConfigError, OpticsError, ShapeError, check_finite, check_range
+from vrtorch.errors import (
+    ConfigError,
+    OpticsError,
+    ShapeError,
+    check_finite,
+    check_range,
+    check_shape,
+)
 from vrtorch.optics.wavefront import MAX_PUPIL_MM, Wavefront
-from vrtorch.optics.zernike import ansi_to_nm, num_terms, zernike_basis
+from vrtorch.optics.zernike import num_terms, zernike_basis
 
 __all__ = [
     "LensletGeometry",
@@ -275,7 +282,7 @@ def slope_basis(positions_mm, *, pupil_mm: float, max_order: int,
             and wavefronts of order <= 2 samples).
     """
     p = torch.as_tensor(positions_mm, dtype=dtype)
-    check_shape_n2("positions_mm", p)
+    check_shape("positions_mm", p, "N 2")
     r = check_range("pupil_mm", pupil_mm, 0.0, MAX_PUPIL_MM, "mm", low_open=True) / 2
     aperture = pupil_mm if aperture_mm is None else aperture_mm
     pts, w = _sample_points(p, subaperture_mm, aperture, int(samples))
@@ -283,12 +290,6 @@ def slope_basis(positions_mm, *, pupil_mm: float, max_order: int,
     bx = torch.einsum("jnk,nk->nj", gx, w) / r
     by = torch.einsum("jnk,nk->nj", gy, w) / r
     return torch.stack([bx, by], dim=1)
-
-
-def check_shape_n2(name: str, t: Tensor) -> int:
-    if t.ndim != 2 or t.shape[1] != 2:
-        raise ShapeError(name, "(N, 2)", t.shape)
-    return t.shape[0]
 
 
 def mean_slopes(wavefront: Wavefront, geometry: LensletGeometry, *, samples: int = 4,
@@ -392,7 +393,8 @@ class SHFit:
             f"over a {wf.pupil_mm:g} mm pupil at {wf.wavelength_nm:g} nm",
             f"  lenslets used {self.n_used} of {self.used.numel()} (excluded: {ex})",
             f"  residual {self.residual_rms_mrad:.4g} mrad RMS, condition number {self.condition_number:.3g}",
-            f"  refraction {wf.refraction()}, RMS (n>=2) {wf.rms(2):.4g} µm, HOA RMS (n>=3) {wf.rms(3):.4g} µm",
+            f"  refraction {wf.refraction()}, RMS (n>=2) {wf.rms(2):.4g} µm, "
+            f"HOA RMS (n>=3) {wf.rms(3):.4g} µm",
         ]
         return "\n".join(lines)
 
@@ -408,11 +410,18 @@ def _check_order(max_order) -> int:
     return int(max_order)
 
 
-def _max_feasible_order(n_lenslets: int) -> int:
-    n = 0
-    while n < MAX_FIT_ORDER and num_terms(n + 1) - 1 <= 2 * n_lenslets:
-        n += 1
-    return n
+def _suggest_order(pos: Tensor, up_to: int, **basis_kw) -> int:
+    """Highest order <= up_to that these lenslets fit with condition number <= 100
+    (0 if none): the hint of the too-few / ill-conditioned errors."""
+    for order in range(min(up_to, MAX_FIT_ORDER), 0, -1):
+        p = num_terms(order) - 1
+        if 2 * pos.shape[0] < p:
+            continue
+        A = slope_basis(pos, max_order=order, **basis_kw)[..., 1:].reshape(-1, p)
+        S = torch.linalg.svdvals(A)
+        if float(S[-1]) > 0 and float(S[0] / S[-1]) <= 100:
+            return order
+    return 0
 
 
 def fit_slopes(positions_mm, slopes_mrad, *, pupil_mm: float, max_order: int,
@@ -461,7 +470,7 @@ def fit_slopes(positions_mm, slopes_mrad, *, pupil_mm: float, max_order: int,
         raise OpticsError(f"dtype: expected torch.float32 or torch.float64, got {dtype}")
     pos = torch.as_tensor(positions_mm).detach().to("cpu", dtype)
     s = torch.as_tensor(slopes_mrad).detach().to("cpu", dtype)
-    n = check_shape_n2("positions_mm", pos)
+    n = check_shape("positions_mm", pos, "N 2")["N"]
     if s.shape != (n, 2):
         raise ShapeError("slopes_mrad", f"({n}, 2) (one (x, y) slope per lenslet)", s.shape)
     check_finite("positions_mm", pos)
@@ -486,18 +495,22 @@ def fit_slopes(positions_mm, slopes_mrad, *, pupil_mm: float, max_order: int,
 
     J = num_terms(max_order)
     p = J - 1
+    basis_kw = dict(pupil_mm=pupil_mm, subaperture_mm=subaperture_mm, aperture_mm=aperture_mm,
+                    samples=samples, dtype=dtype)
+
+    def hint() -> str:
+        k = _suggest_order(pos[used], max_order - 1, **basis_kw)
+        return (f"; expected max_order <= {k} (the highest these lenslets fit with condition "
+                "number <= 100)" if k else "; these lenslets support no Zernike fit")
+
     if 2 * n_used < p:
         ex = ", ".join(f"{v} {k}" for k, v in excluded.items() if v) or "none"
-        feasible = _max_feasible_order(n_used)
-        hint = (f"; expected max_order <= {feasible} for these lenslets" if feasible >= 1
-                else "; no Zernike fit is possible")
         raise OpticsError(
             f"fit_slopes: too few lenslets for max_order={max_order}: {p} unknowns (Zernike j = 1.."
             f"{J - 1}) need at least {math.ceil(p / 2)} lenslets with slopes inside the "
-            f"{pupil_mm:g} mm pupil, got {n_used} of {n} (excluded: {ex}){hint}")
+            f"{pupil_mm:g} mm pupil, got {n_used} of {n} (excluded: {ex}){hint()}")
 
-    basis = slope_basis(pos, pupil_mm=pupil_mm, max_order=max_order, subaperture_mm=subaperture_mm,
-                        aperture_mm=aperture_mm, samples=samples, dtype=dtype)[..., 1:]  # (N, 2, p)
+    basis = slope_basis(pos, max_order=max_order, **basis_kw)[..., 1:]  # (N, 2, p)
     A = basis[used].reshape(2 * n_used, p)
     b = s[used].reshape(2 * n_used)
     U, S, Vh = torch.linalg.svd(A, full_matrices=False)
@@ -506,7 +519,7 @@ def fit_slopes(positions_mm, slopes_mrad, *, pupil_mm: float, max_order: int,
         raise OpticsError(
             f"fit_slopes: ill-conditioned fit (condition number {cond:.3g}, expected < "
             f"{MAX_CONDITION:.0e}): the {n_used} lenslets used do not determine every term up to "
-            f"order {max_order}; lower max_order or use lenslets spread over the pupil")
+            f"order {max_order}{hint()}")
     c = Vh.T @ ((U.T @ b) / S)
     fitted = basis @ c  # (N, 2)
     res = (b - A @ c)
@@ -534,6 +547,8 @@ class Centroids:
         slopes_mrad: ``(N, 2)`` slopes (x, y) from the displacements, mrad
             (``+x`` = larger column, ``+y`` = smaller row); NaN where missing.
         peak: ``(N,)`` brightest background-subtracted pixel of each sub-aperture.
+        snr: ``(N,)`` detection signal-to-noise: the largest 3 x 3 box sum
+            over its noise ``3 sigma`` (inf for a noise-free image).
         flux: ``(N,)`` background-subtracted signal above the threshold.
         missing: ``(N,)`` no spot (blocked lenslet, outside the pupil, too dim).
         saturated: ``(N,)`` the sub-aperture holds a pixel at the saturation level.
@@ -548,6 +563,7 @@ class Centroids:
     reference_px: Tensor
     slopes_mrad: Tensor
     peak: Tensor
+    snr: Tensor
     flux: Tensor
     missing: Tensor
     saturated: Tensor
@@ -593,14 +609,16 @@ def _sensor_image(image) -> Tensor:
 
 def find_centroids(image, geometry: LensletGeometry, *, threshold: float = 0.2,
                    background: str | float = "local", saturation: float | None = 1.0,
-                   min_snr: float = 5.0, min_peak_fraction: float = 0.1,
+                   min_snr: float = 6.0, min_peak_fraction: float = 0.1,
                    edge_fraction: float = 0.02) -> Centroids:
     """Thresholded centre of mass of the spot in each lenslet's sub-aperture.
 
     Each lenslet's window is the ``floor(pitch_px)``-pixel square centred on
-    its reference position. In each window: subtract the background; take the
-    peak p; weights ``max(I - t, 0)`` with ``t = max(threshold * p, 3 sigma)``
-    (sigma: the image's MAD noise); centroid = weighted mean pixel position.
+    its reference position. In each window: subtract the background; detect
+    the spot on 3 x 3 box sums; weights ``max(I - t, 0)`` with ``t =
+    max(threshold * p, 3 sigma)`` (p: the window's peak, sigma: the image's MAD
+    noise), lone above-threshold pixels dropped; centroid = weighted mean pixel
+    position.
 
     Args:
         image: sensor image ``(H, W)`` or ``(C, H, W)`` (colour channels are
@@ -613,11 +631,14 @@ def find_centroids(image, geometry: LensletGeometry, *, threshold: float = 0.2,
             ``"global"`` (median of the image) or a number (image units).
         saturation: pixel value at which the sensor saturates (1.0 for images
             read as stored value / max); None disables the check.
-        min_snr: a spot's peak must exceed ``min_snr * sigma`` ...
-        min_peak_fraction: ... and this fraction of the 90th percentile of the
-            peaks inside the pupil; else it is ``missing``.
+        min_snr: a spot's largest 3 x 3 box sum must exceed ``min_snr`` times
+            its noise ``3 sigma`` ...
+        min_peak_fraction: ... and this fraction of the 90th percentile of
+            those sums inside the pupil; else the spot is ``missing``.
         edge_fraction: a spot whose weights on the window's border exceed this
-            fraction of its total is ``clipped``.
+            fraction of its total is ``clipped`` (border pixels count when they
+            and two of their 8 neighbours are above the threshold, so lone
+            noise spikes do not clip a spot).
 
     Raises:
         ConfigError: the image shape does not match the geometry.
@@ -666,14 +687,26 @@ def find_centroids(image, geometry: LensletGeometry, *, threshold: float = 0.2,
         bg = torch.full((n,), float(background), dtype=torch.float64)
     P = torch.where(outside, 0.0, patch - bg[:, None, None])
     peak = P.amax(dim=(1, 2))
+    # Detection on 3 x 3 box sums (a matched filter for a compact spot): their
+    # noise is 3 sigma, and a lone noise spike does not make a spot.
+    box = torch.nn.functional.conv2d(P[:, None], P.new_ones(1, 1, 3, 3))[:, 0].amax(dim=(1, 2))
+    snr = box / (3 * sigma) if sigma > 0 else torch.where(box > 0, math.inf, 0.0)
 
     in_pupil = geometry.in_pupil()
-    ref_peaks = peak[in_pupil] if bool(in_pupil.any()) else peak
-    ref_peak = float(torch.quantile(ref_peaks, 0.9))
-    missing = (peak <= 0) | (peak < min_snr * sigma) | (peak < min_peak_fraction * ref_peak)
+    ref_box = float(torch.quantile(box[in_pupil] if bool(in_pupil.any()) else box, 0.9))
+    missing = (peak <= 0) | (snr < min_snr) | (box < min_peak_fraction * ref_box)
 
     t = torch.maximum(threshold * peak, torch.full_like(peak, 3 * sigma))
     Wt = (P - t[:, None, None]).clamp(min=0.0)
+    # The spot's blob: pixels above threshold with at least two of their 8
+    # neighbours above too. Lone noise spikes above the threshold would pull the
+    # centroid toward the window centre (shrinking every slope); they are dropped
+    # unless the blob holds under half the weight (an undersampled, 1-2 pixel spot).
+    above = (Wt > 0).to(torch.float64)[:, None]
+    support = torch.nn.functional.conv2d(above, above.new_ones(1, 1, 3, 3), padding=1)[:, 0]
+    blob = Wt * (support >= 3)
+    total = Wt.sum(dim=(1, 2))
+    Wt = torch.where((blob.sum(dim=(1, 2)) >= 0.5 * total)[:, None, None], blob, Wt)
     mass = Wt.sum(dim=(1, 2))
     missing |= mass <= 0
     safe = torch.where(mass > 0, mass, 1.0)
@@ -681,17 +714,17 @@ def find_centroids(image, geometry: LensletGeometry, *, threshold: float = 0.2,
     rr = (Wt.sum(2) * (start[:, 1, None] + ar)).sum(1) / safe
     pos = torch.stack([cc, rr], 1)
     pos = torch.where(missing[:, None], torch.nan, pos)
+    clipped = (blob[:, border].sum(1) > edge_fraction * mass) & ~missing
 
     if saturation is not None:
         saturated = ((patch >= saturation * (1 - _SAT_TOL)) & ~outside).any(dim=(1, 2)) & ~missing
     else:
         saturated = torch.zeros(n, dtype=torch.bool)
-    clipped = (Wt[:, border].sum(1) > edge_fraction * mass) & ~missing
 
     d = pos - ref
     scale = geometry.pixel_um / geometry.focal_mm  # mrad per px
     slopes = torch.stack([d[:, 0] * scale, -d[:, 1] * scale], 1)
-    return Centroids(positions_px=pos, reference_px=ref, slopes_mrad=slopes, peak=peak, flux=mass,
+    return Centroids(positions_px=pos, reference_px=ref, slopes_mrad=slopes, peak=peak, snr=snr, flux=mass,
                      missing=missing, saturated=saturated, clipped=clipped, in_pupil=in_pupil,
                      background=bg, noise_sigma=sigma)
 

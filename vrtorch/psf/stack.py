@@ -3,8 +3,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -141,20 +139,14 @@ class PSFStack:
         path = Path(path)
         if path.suffix != ".npz":
             raise ImageIOError(f"{path}: expected a .npz path for a PSF stack")
-        path.parent.mkdir(parents=True, exist_ok=True)
         header = {"format": _FORMAT, "pixel_arcmin": self.pixel_arcmin,
                   "accommodation": self.accommodation, "channels": list(self.channels),
                   "dtype": str(self.dtype).removeprefix("torch."), "meta": self.meta}
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.part")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez_compressed(f, psf=self.psf.cpu().numpy(),
-                                    proximities=self.proximities.cpu().numpy(),
-                                    header=np.array(json.dumps(header)))
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        from vrtorch.io.atomic import atomic_path
+
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:
+            np.savez_compressed(f, psf=self.psf.cpu().numpy(), proximities=self.proximities.cpu().numpy(),
+                                header=np.array(json.dumps(header)))
         return path
 
     @classmethod
