@@ -75,7 +75,7 @@ def cmd_psf(args) -> int:
              write_json(out / "summary.json", summary)]
     r = summary["refraction"]
     print(f"{patient.name}: {eye.pupil_mm:g} mm pupil, refraction {r['sphere_d']:+.2f} / "
-          f"{r['cylinder_d']:+.2f} x {r['axis_deg']:.0f} (paraxial), HOA RMS "
+          f"{r['cylinder_d']:+.2f} x {r['axis_deg']:.0f} (paraxial, at {eye.wavelength_nm:g} nm), HOA RMS "
           f"{summary['rms_um']['higher_order']:.3f} µm")
     print(f"{len(stack)} depths x {len(stack.channels)} channel(s), {stack.size}x{stack.size} px "
           f"at {args.pixel_arcmin:g} arcmin, {args.method}, {elapsed:.2f} s")
@@ -147,6 +147,27 @@ def cmd_render(args) -> int:
     return 0
 
 
+def cmd_fit_sh(args) -> int:
+    import yaml
+
+    from vrtorch.io.atomic import atomic_path
+    from vrtorch.io.shack_hartmann import fit_measurement, fit_to_patient_dict, plot_fit
+
+    fit = fit_measurement(args.measurement, args.geometry, max_order=args.max_order,
+                          pupil_mm=args.pupil_mm)
+    out = Path(args.output)
+    if out.suffix.lower() not in (".yaml", ".yml"):
+        raise ConfigError(f"-o: expected a patient .yaml path, got {str(out)!r}")
+    patient = fit_to_patient_dict(fit, name=args.name or out.stem)
+    with atomic_path(out) as tmp:
+        tmp.write_text(f"# Fitted by `vrtorch fit-sh {args.measurement}`; see docs/shack_hartmann.md.\n"
+                       + yaml.safe_dump(patient, sort_keys=False, allow_unicode=True))
+    png = plot_fit(fit, out.with_suffix(".png"))
+    print(fit.summary())
+    print(f"  wrote {out}\n  wrote {png}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vrtorch", description="Vision-realistic rendering.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -201,6 +222,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="PNG bit depth (default: the input's, 8 for built-in scenes)")
     r.add_argument("-o", "--output", default="out/render", help="output folder (default out/render)")
     r.set_defaults(run=cmd_render)
+
+    f = sub.add_parser("fit-sh", help="fit a patient to a Shack-Hartmann spot image or slopes table")
+    f.add_argument("measurement", help="spot image (PNG/TIFF/EXR) or slopes (CSV/JSON)")
+    f.add_argument("--geometry", help="sensor geometry YAML (required for spot images)")
+    f.add_argument("--max-order", type=int, default=6, help="highest fitted radial order (default 6)")
+    f.add_argument("--pupil-mm", type=float, default=None, help="fit pupil, mm (default: the lit pupil)")
+    f.add_argument("--name", default=None, help="patient name (default: the output file's stem)")
+    f.add_argument("-o", "--output", default="out/patient.yaml", help="patient YAML to write; a PNG goes beside it")
+    f.set_defaults(run=cmd_fit_sh)
     return parser
 
 

@@ -337,6 +337,21 @@ class Patient:
         return self.wavefront.pupil_mm
 
 
+def _fit_shack_hartmann(config: PatientConfig, base: Path, where: str) -> tuple[dict, float]:
+    """Zernike terms fitted to the patient's Shack-Hartmann measurement over its
+    pupil, and the measurement's wavelength (which the coefficients refer to)."""
+    from vrtorch.io.shack_hartmann import fit_measurement
+
+    sh = config.shack_hartmann
+    fit = fit_measurement(base / sh.file, base / sh.geometry if sh.geometry else None,
+                          max_order=sh.max_order, pupil_mm=config.pupil_mm)
+    lam = fit.wavefront.wavelength_nm
+    if "wavelength_nm" in config.model_fields_set and config.wavelength_nm != lam:
+        raise ConfigError(f"{where}: wavelength_nm: expected the measurement's {lam:g} nm "
+                          f"(or no wavelength_nm), got {config.wavelength_nm:g}")
+    return fit.wavefront.terms(), lam
+
+
 def patient_from_config(config: PatientConfig, path: str | os.PathLike | None = None) -> Patient:
     """Build a :class:`Patient` from a validated :class:`PatientConfig`.
 
@@ -345,7 +360,11 @@ def patient_from_config(config: PatientConfig, path: str | os.PathLike | None = 
     """
     where = str(path) if path is not None else "<config>"
     try:
-        if config.refraction is not None:
+        wavelength_nm = config.wavelength_nm
+        if config.shack_hartmann is not None:
+            base = Path(path).parent if path is not None else Path(".")
+            terms, wavelength_nm = _fit_shack_hartmann(config, base, where)
+        elif config.refraction is not None:
             r = config.refraction
             terms = Wavefront.from_refraction(r.sphere, r.cylinder, r.axis, pupil_mm=config.pupil_mm,
                                               wavelength_nm=config.wavelength_nm).terms()
@@ -353,7 +372,7 @@ def patient_from_config(config: PatientConfig, path: str | os.PathLike | None = 
         else:
             terms = zernike_terms(config.zernike)
         wavefront = Wavefront.from_zernike(terms, pupil_mm=config.pupil_mm,
-                                           wavelength_nm=config.wavelength_nm)
+                                           wavelength_nm=wavelength_nm)
     except OpticsError as e:
         raise ConfigError(f"{where}: {e}") from None
     return Patient(name=config.name, description=config.description, source=config.source,

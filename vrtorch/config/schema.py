@@ -56,6 +56,7 @@ __all__ = [
     "RefractionConfig",
     "PatientConfig",
     "DepthConfig",
+    "ShackHartmannSource",
     "SceneConfig",
     "bounded",
     "parse_zernike_key",
@@ -176,10 +177,20 @@ class RefractionConfig(ConfigModel):
     axis: bounded(0.0, 180.0, "degrees") = 0.0
 
 
+class ShackHartmannSource(ConfigModel):
+    """An aberrometer measurement as the eye's source: a spot image (with its
+    sensor geometry) or a slopes table, fitted over the patient's ``pupil_mm``.
+    Paths are relative to the patient file."""
+
+    file: Annotated[str, Field(min_length=1)]
+    geometry: Optional[str] = None
+    max_order: Annotated[int, Field(ge=1, le=12)] = 6
+
+
 class PatientConfig(ConfigModel):
     """One eye, as written in a patient YAML file (see the module docs).
 
-    Exactly one of ``zernike`` and ``refraction``; ``higher_order`` only with
+    Exactly one of ``zernike``, ``refraction`` and ``shack_hartmann``; ``higher_order`` only with
     ``refraction``. Coefficients refer to the pupil ``pupil_mm`` and the
     wavelength ``wavelength_nm``.
     """
@@ -192,15 +203,17 @@ class PatientConfig(ConfigModel):
     zernike: Optional[ZernikeTerms] = None
     refraction: Optional[RefractionConfig] = None
     higher_order: Optional[HigherOrderTerms] = None
+    shack_hartmann: Optional[ShackHartmannSource] = None
     age_years: Optional[bounded(0.0, 120.0, "years")] = None
     accommodation_max_d: Optional[bounded(0.0, 20.0, "D")] = None
 
     @model_validator(mode="after")
     def _one_description_of_the_eye(self) -> PatientConfig:
-        given = [k for k in ("zernike", "refraction") if getattr(self, k) is not None]
+        given = [k for k in ("zernike", "refraction", "shack_hartmann") if getattr(self, k) is not None]
         if len(given) != 1:
-            got = "both" if given else "neither"
-            raise _fail("choice", f"expected exactly one of `zernike` or `refraction`, got {got}")
+            got = " and ".join(f"`{k}`" for k in given) if given else "none"
+            raise _fail("choice", "expected exactly one of `zernike`, `refraction` or "
+                        f"`shack_hartmann`, got {got}")
         if self.higher_order is not None and self.refraction is None:
             raise _fail("choice", "expected `higher_order` only together with `refraction` "
                         "(with `zernike`, list every term there), got `higher_order` "

@@ -17,6 +17,7 @@ __all__ = ["psf_stack", "as_wavefront", "MAX_PSF_SIZE"]
 
 MAX_PSF_SIZE = 2047  # pixels; beyond this a stack is a units mistake or needs a coarser pitch
 DEFAULT_RAYS = 1_000_000
+MONO_WAVELENGTH_NM = 555.0  # peak of V(lambda)
 
 
 def as_wavefront(optics, pupil_mm: float | None = None) -> Wavefront:
@@ -49,8 +50,9 @@ def psf_stack(optics, proximities, pixel_arcmin: float, *, accommodation: float 
         rays: pupil samples per wavelength group for ``"rays"`` (stratified:
             rounded to a square; for several wavelengths split evenly among them).
         channels: ``"mono"`` (luminance) or ``"rgb"`` (display primaries x V(lambda)).
-        wavelengths_nm: wavelengths to integrate; default the coefficients'
-            reference wavelength for mono, 400..700 nm every 20 nm for rgb.
+        wavelengths_nm: wavelengths to integrate; default 555 nm for mono,
+            400..700 nm every 20 nm for rgb. The eye's refraction at each is
+            shifted by the LCA from the coefficients' reference wavelength.
         size: odd PSF width in pixels; ``None`` picks the smallest holding every
             depth's support.
         seed: seed of the ray sampling (results are deterministic for a seed).
@@ -82,7 +84,9 @@ def psf_stack(optics, proximities, pixel_arcmin: float, *, accommodation: float 
         raise OpticsError(f"rays: expected a positive integer, got {rays!r}")
 
     if wavelengths_nm is None:
-        wavelengths_nm = (wf.wavelength_nm,) if channels == "mono" else DEFAULT_WAVELENGTHS_NM
+        # Mono renders at the photopic peak, whatever wavelength the coefficients
+        # were measured at (aberrometers often sense in the infrared).
+        wavelengths_nm = (MONO_WAVELENGTH_NM,) if channels == "mono" else DEFAULT_WAVELENGTHS_NM
     lam = torch.as_tensor(wavelengths_nm, dtype=dtype).reshape(-1)
     for v in lam.tolist():
         check_range("wavelengths_nm", v, 380.0, 780.0, "nm")

@@ -1,0 +1,92 @@
+"""The command line: every subcommand end to end on built-in data, and its errors."""
+import json
+
+import pytest
+import torch
+import yaml
+
+from vrtorch import PSFStack, load_patient
+from vrtorch.cli import main, parse_range
+from vrtorch.io.images import read_image
+
+
+def test_parse_range_includes_stop():
+    assert parse_range("0:1:0.25") == [0.0, 0.25, 0.5, 0.75, 1.0]
+    assert parse_range("0,0.5,3") == [0.0, 0.5, 3.0]
+
+
+def test_psf_writes_stack_contact_sheet_and_summary(tmp_path, capsys):
+    assert main(["psf", "builtin:myope-3d", "--proximity", "0:3:1",
+                 "--rays", "20000", "-o", str(tmp_path)]) == 0
+    stack = PSFStack.load(tmp_path / "psf_stack.npz")
+    assert stack.psf.shape[:2] == (4, 1) and stack.meta["patient"] == "myope-3d"
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["refraction"]["sphere_d"] == pytest.approx(-3.0, abs=0.05)
+    assert summary["refraction"]["method"] == "paraxial"
+    assert [d["proximity_d"] for d in summary["depths"]] == [0.0, 1.0, 2.0, 3.0]
+    widths = [d["rms_radius_arcmin"][0] for d in summary["depths"]]
+    assert widths[3] < widths[0]  # the myope's far point is 33 cm
+    sheet = read_image(tmp_path / "contact_sheet.png")
+    assert sheet.pixels.shape[0] >= 3 and min(sheet.pixels.shape[1:]) > 100
+    assert "wrote" in capsys.readouterr().out
+
+
+def test_psf_wave_reports_strehl(tmp_path):
+    assert main(["psf", "builtin:emmetrope", "--method", "wave", "--proximity", "0,1",
+                 "--pupil-mm", "3", "-o", str(tmp_path)]) == 0
+    depths = json.loads((tmp_path / "summary.json").read_text())["depths"]
+    assert 0 < depths[1]["strehl"][0] < depths[0]["strehl"][0] <= 1.0
+
+
+def test_render_patients_and_camera(tmp_path, capsys):
+    assert main(["render", "--width", "192", "--patient", "builtin:myope-3d", "--camera", "50:2",
+                 "--focus-m", "2", "--quality", "draft", "-o", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "proximity D" in out and "total" in out  # the report is printed
+    for name in ("room_myope-3d.png", "room_camera-50mm-f2.png", "comparison.png"):
+        assert (tmp_path / name).is_file()
+    img = read_image(tmp_path / "room_myope-3d.png")
+    assert img.pixels.shape == (3, 108, 192) and img.bits == 8
+
+
+def test_render_image_file_with_depth_map(tmp_path):
+    from vrtorch.io.depth import write_depth
+    from vrtorch.io.images import write_image
+    from vrtorch.scenes import get_scene
+
+    scene = get_scene("dof", width=120)
+    write_image(tmp_path / "in.png", scene.image[0], bits=16)
+    write_depth(tmp_path / "in_depth.exr", scene.depth_m[0])
+    assert main(["render", "--scene", str(tmp_path / "in.png"), "--depth", str(tmp_path / "in_depth.exr"),
+                 "--fov-deg", str(scene.fov_deg), "--patient", "builtin:emmetrope", "--quality", "draft",
+                 "-o", str(tmp_path / "out")]) == 0
+    img = read_image(tmp_path / "out" / "in_emmetrope.png")
+    assert img.bits == 16  # output bit depth follows the input
+
+
+def test_fit_sh_writes_a_loadable_patient(tmp_path):
+    out = tmp_path / "measured.yaml"
+    assert main(["fit-sh", "configs/shack_hartmann/spots.png", "--geometry",
+                 "configs/shack_hartmann/sensor.yaml", "-o", str(out)]) == 0
+    assert out.with_suffix(".png").is_file()
+    patient = load_patient(out)
+    r = patient.wavefront.refraction()
+    assert (r.sphere, r.cylinder) == pytest.approx((-3.0, -1.0), abs=0.02)  # D
+    assert r.axis == pytest.approx(30.0, abs=0.5)  # degrees; clinics resolve 1 degree
+    assert yaml.safe_load(out.read_text())["name"] == "measured"
+
+
+@pytest.mark.parametrize("argv,match", [
+    (["psf", "builtin:nobody"], "unknown built-in patient 'nobody'"),
+    (["psf", "missing.yaml"], "missing.yaml"),
+    (["psf", "--proximity", "3:1:1"], "--proximity: expected START:STOP:STEP"),
+    (["psf", "--pupil-mm", "9"], "cannot extrapolate"),
+    (["render", "--scene", "builtin:kitchen"], "expected one of"),
+    (["render", "--scene", "photo.png"], "needs a depth map"),
+    (["render", "--camera", "50"], "FOCAL_MM:F_NUMBER"),
+    (["fit-sh", "configs/shack_hartmann/spots.png"], "needs its sensor geometry"),
+])
+def test_errors_are_one_line_without_traceback(argv, match, capsys, tmp_path):
+    assert main(argv + ["-o", str(tmp_path / "x.yaml" if argv[0] == "fit-sh" else tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("vrtorch: error: ") and match in err and "Traceback" not in err
