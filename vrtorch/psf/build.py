@@ -121,14 +121,8 @@ def psf_stack(optics, proximities, pixel_arcmin: float, *, accommodation: float 
     if method == "rays":
         g = torch.Generator(device=device).manual_seed(seed)
         per_group = max(1, rays // L)
-        spectral, energy = [], []
-        for l in range(L):
-            psf_l, energy_l = ray_psfs(wf, defocus.reshape(D, L)[:, l], size, pitch * 1e3,
-                                     rays=per_group, generator=g, stiles_crawford=stiles_crawford,
-                                     sampling=sampling)
-            spectral.append(psf_l)
-            energy.append(energy_l)
-        spectral, energy = torch.stack(spectral, dim=1), torch.stack(energy, dim=1)  # (D, L, ...)
+        spectral, energy = ray_psfs(wf, defocus.reshape(D, L), size, pitch * 1e3, rays=per_group,
+                                    generator=g, stiles_crawford=stiles_crawford, sampling=sampling)
         meta.update(rays=round(math.sqrt(per_group)) ** 2 if sampling == "stratified" else per_group,
                     sampling=sampling)
     else:

@@ -78,44 +78,51 @@ def ray_extent_px(wavefront: Wavefront, defocus: Tensor, pitch_mrad: float, *,
 def ray_psfs(wavefront: Wavefront, defocus: Tensor, size: int, pitch_mrad: float, *,
              rays: int, generator: torch.Generator, stiles_crawford: bool = False,
              sampling: str = "stratified", chunk_elements: int = 1 << 20) -> tuple[Tensor, Tensor]:
-    """Ray-histogram PSFs for a set of defocus values.
+    """Ray-histogram PSFs for depths x wavelength groups.
 
     Args:
         wavefront: the eye (its own refraction included).
-        defocus: (S,) diopters added to M for each slice (proximity minus
-            accommodation plus chromatic shift).
+        defocus: (D, L) diopters added to M for each depth and wavelength
+            (proximity minus accommodation plus chromatic shift).
         size: odd output width h = w, pixels.
         pitch_mrad: angular size of one pixel, mrad.
-        rays: pupil samples per slice (all slices share them).
+        rays: pupil samples per wavelength group; each group has its own
+            stratified set, and all depths share a group's rays.
 
     Returns:
-        ``(psf, window_energy)``: psf (S, size, size) summing to 1 per slice (in
-        the wavefront's dtype), and (S,) the fraction of ray weight inside the window.
+        ``(psf, window_energy)``: psf (D, L, size, size) summing to 1 per slice
+        (in the wavefront's dtype), and (D, L) the fraction of ray weight inside
+        the window.
     """
     dtype, device = wavefront.dtype, wavefront.device
-    S = defocus.numel()
+    D, L = defocus.shape
     centre = (size - 1) / 2
     # Sampled in float64 whatever the dtype, so float32 and float64 stacks see the same rays.
-    x, y = sample_pupil(rays, wavefront.radius_mm, generator, sampling=sampling,
-                        dtype=torch.float64, device=device)
-    x, y = x.to(dtype), y.to(dtype)
-    a, b = _ray_geometry(wavefront, x, y, pitch_mrad, centre)
+    samples = [sample_pupil(rays, wavefront.radius_mm, generator, sampling=sampling,
+                            dtype=torch.float64, device=device) for _ in range(L)]
+    n = samples[0][0].numel()
+    x = torch.cat([s[0] for s in samples]).to(dtype)
+    y = torch.cat([s[1] for s in samples]).to(dtype)
+    a, b = _ray_geometry(wavefront, x, y, pitch_mrad, centre)  # one trace for every group
+    group = torch.arange(L, device=device).repeat_interleave(n)  # wavelength group of each ray
     weight = 10 ** (-STILES_CRAWFORD_RHO * (x * x + y * y)) if stiles_crawford else None
     side = size + 1  # padded so the lower/left neighbour of column/row -1 is kept
-    hist = torch.zeros(4, S * side * side, dtype=dtype, device=device)
+    hist = torch.zeros(4, D * L * side * side, dtype=dtype, device=device)
     defocus = defocus.to(dtype=dtype, device=device)
     # Rays can leave the grid only if it is smaller than their extent; skip the mask otherwise.
-    masked = ray_extent_px(wavefront, defocus, pitch_mrad) > centre - 1e-3
+    masked = ray_extent_px(wavefront, defocus.reshape(-1), pitch_mrad) > centre - 1e-3
     # Pixel indices are built in floating point (exact below 2^mantissa), one cast to int64.
-    idx_dtype = dtype if S * side * side < 1 / torch.finfo(dtype).eps else torch.float64
+    idx_dtype = dtype if D * L * side * side < 1 / torch.finfo(dtype).eps else torch.float64
+    slice_of_ray = group.to(idx_dtype)
     chunk = max(1, chunk_elements // max(1, x.numel()))
-    for s0 in range(0, S, chunk):
-        d = defocus[s0:s0 + chunk, None]
-        col = a[0] - d * b[0]  # (s, n)
+    for d0 in range(0, D, chunk):
+        d = defocus[d0:d0 + chunk][:, group]  # (s, N): each ray's defocus at each depth
+        col = a[0] - d * b[0]
         row = a[1] - d * b[1]
         c0, r0 = col.floor(), row.floor()
         fc, fr = col.sub_(c0), row.sub_(r0)
-        first = torch.arange(s0, s0 + d.shape[0], device=device, dtype=idx_dtype)[:, None]
+        depth = torch.arange(d0, d0 + d.shape[0], device=device, dtype=idx_dtype)[:, None]
+        first = depth * L + slice_of_ray  # (s, N) slice index
         idx = (r0.to(idx_dtype) * side + c0.to(idx_dtype)).add_((first * side + 1) * side + 1)
         # Bilinear weights for (r0, c0), (r0 + 1, c0), (r0, c0 + 1), (r0 + 1, c0 + 1).
         both = fc * fr
@@ -127,7 +134,7 @@ def ray_psfs(wavefront: Wavefront, defocus: Tensor, size: int, pitch_mrad: float
         if weight is not None:
             w = w * weight.repeat(d.shape[0])
         hist.index_add_(1, idx.reshape(-1).long(), w)
-    h = hist.reshape(4, S, side, side)
+    h = hist.reshape(4, D * L, side, side)
     # Histogram index (r0 + 1, c0 + 1) holds the ray; its four bilinear targets
     # are (r0, c0), (r0 + 1, c0), (r0, c0 + 1), (r0 + 1, c0 + 1) in image pixels.
     out = h[0].clone()
@@ -136,5 +143,9 @@ def ray_psfs(wavefront: Wavefront, defocus: Tensor, size: int, pitch_mrad: float
     out[:, 1:, 1:] += h[3][:, :-1, :-1]
     psf = out[:, 1:, 1:]
     total = psf.sum(dim=(-2, -1), keepdim=True)
-    sent = weight.sum() if weight is not None else x.numel()
-    return psf / total.clamp_min(torch.finfo(dtype).tiny), total.reshape(S) / sent
+    if weight is None:
+        sent = torch.full((D * L,), float(n), dtype=dtype, device=device)
+    else:
+        sent = weight.reshape(L, n).sum(1).repeat(D)
+    psf = psf / total.clamp_min(torch.finfo(dtype).tiny)
+    return psf.reshape(D, L, size, size), (total.reshape(D * L) / sent).reshape(D, L)

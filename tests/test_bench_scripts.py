@@ -1,0 +1,26 @@
+"""Benchmark scripts run end to end in their quick mode (no timing assertions)."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_bench_psf_quick(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "bench_psf.py"), "--quick", "--out", str(tmp_path)],
+        capture_output=True, text=True, timeout=120, cwd=tmp_path,
+        env={**os.environ, "MPLBACKEND": "Agg"})
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    for name in ("bench_psf.md", "bench_psf.json", "ray_error.png"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    assert (tmp_path / "ray_error.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    table = (tmp_path / "bench_psf.md").read_text()
+    for heading in ("## 1.", "## 2.", "## 3."):
+        assert heading in table
+    data = json.loads((tmp_path / "bench_psf.json").read_text())
+    assert data["quick"] is True
+    assert data["seed"]["size"] == 127
+    assert set(data["ray_error"]["l1"]) == {"stratified", "random"}
