@@ -230,9 +230,28 @@ def test_directory_and_empty_file(tmp_path):
 
 def test_zernike_and_refraction_both_or_neither(tmp_path):
     both = write(tmp_path, GOOD + "refraction: {sphere: -1}\n")
-    assert f"{both}: expected exactly one of `zernike` or `refraction`, got both" in error_of(both)
+    assert (f"{both}: expected exactly one of `zernike`, `refraction` or `shack_hartmann`, "
+            "got `zernike` and `refraction`") in error_of(both)
     neither = write(tmp_path, "name: x\nsource: y\npupil_mm: 6\n")
-    assert "got neither" in error_of(neither)
+    assert "got none" in error_of(neither)
+
+
+def test_shack_hartmann_source_is_fitted():
+    """The from-aberrometer preset is the example spot image of a -3 / -1 x 30 myope at 840 nm."""
+    patient = load_patient("builtin:from-aberrometer")
+    r = patient.wavefront.refraction()
+    assert (r.sphere, r.cylinder) == pytest.approx((-3.0, -1.0), abs=0.02)
+    assert r.axis == pytest.approx(30.0, abs=0.5)
+    assert patient.wavefront.wavelength_nm == 840.0  # the sensor's wavelength labels the coefficients
+
+
+def test_shack_hartmann_source_errors_name_the_file(tmp_path):
+    path = write(tmp_path, "name: x\nsource: y\npupil_mm: 6\nshack_hartmann: {file: nowhere.png, "
+                           "geometry: nowhere.yaml}\n")
+    assert "nowhere.yaml" in error_of(path)
+    sh = "shack_hartmann: {file: spots.png, max_order: 40}\n"
+    path = write(tmp_path, "name: x\nsource: y\npupil_mm: 6\n" + sh)
+    assert "shack_hartmann.max_order" in error_of(path)
 
 
 def test_higher_order_rules(tmp_path):
