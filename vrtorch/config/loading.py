@@ -74,12 +74,14 @@ class _Loader(yaml.SafeLoader):
         return super().construct_mapping(node, deep=deep)
 
 
-def _read_text(path: Path) -> str:
+def read_text(path: Path, kind: str = "YAML") -> str:
+    """A text file's contents (UTF-8, BOM allowed); ``ConfigError`` naming the
+    path for a missing, unreadable or binary file, or a directory."""
     if not path.exists():
         where = f" (relative to {Path.cwd()})" if not path.is_absolute() else ""
         raise ConfigError(f"{path}: file not found{where}")
     if path.is_dir():
-        raise ConfigError(f"{path}: expected a YAML file, got a directory")
+        raise ConfigError(f"{path}: expected a {kind} file, got a directory")
     try:
         raw = path.read_bytes()
     except OSError as e:
@@ -89,7 +91,7 @@ def _read_text(path: Path) -> str:
     except UnicodeDecodeError as e:
         line = raw[: e.start].count(b"\n") + 1
         raise ConfigError(f"{path}:{line}: expected UTF-8 text, got byte "
-                          f"0x{raw[e.start]:02x}") from None
+                          f"0x{raw[e.start]:02x} (a binary file?)") from None
 
 
 def _yaml_error(path: Path, error: yaml.YAMLError) -> ConfigError:
@@ -122,7 +124,7 @@ def _key_lines(node, prefix: tuple[str, ...] = (), out: dict | None = None) -> d
 
 
 def _load_yaml_with_lines(path: Path) -> tuple[Any, dict]:
-    text = _read_text(path)
+    text = read_text(path)
     try:
         data = yaml.load(text, Loader=_Loader)  # noqa: S506 - _Loader is a SafeLoader
         lines = _key_lines(yaml.compose(text, Loader=_Loader))

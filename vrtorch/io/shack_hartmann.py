@@ -33,7 +33,7 @@ from typing import Annotated, Any, Literal, Optional, Union
 import torch
 from pydantic import Field, model_validator
 
-from vrtorch.config.loading import load_yaml, parse_model
+from vrtorch.config.loading import load_yaml, parse_model, read_text
 from vrtorch.config.schema import ConfigModel, bounded
 from vrtorch.errors import ConfigError, ImageIOError, OpticsError, VrtorchError
 from vrtorch.optics.shack_hartmann import (
@@ -179,25 +179,8 @@ def _finish_table(where: str, path: Path, xy: list, vals: list, kind: tuple[str,
                       meta.get("wavelength_nm"), path)
 
 
-def _read_text(path: Path) -> str:
-    if not path.exists():
-        raise ConfigError(f"{path}: file not found")
-    if path.is_dir():
-        raise ConfigError(f"{path}: expected a file, got a directory")
-    try:
-        raw = path.read_bytes()
-    except OSError as e:
-        raise ConfigError(f"{path}: cannot read the file: {e.strerror or e}") from None
-    try:
-        return raw.decode("utf-8-sig")
-    except UnicodeDecodeError as e:
-        line = raw[: e.start].count(b"\n") + 1
-        raise ConfigError(f"{path}:{line}: expected UTF-8 text, got byte 0x{raw[e.start]:02x} "
-                          "(a binary file?)") from None
-
-
 def _read_slopes_csv(path: Path, focal_mm: float | None) -> SlopeTable:
-    text = _read_text(path)
+    text = read_text(path, "measurement")
     meta: dict[str, float] = {}
     header: list[str] | None = None
     kind: tuple[str, ...] = ()
@@ -270,7 +253,7 @@ class _SlopesFile(ConfigModel):
 
 
 def _read_slopes_json(path: Path, focal_mm: float | None) -> SlopeTable:
-    text = _read_text(path)
+    text = read_text(path, "measurement")
     try:
         data = json.loads(text)
     except json.JSONDecodeError as e:
@@ -389,7 +372,7 @@ class SensorConfig:
 
 
 def _read_reference_csv(where: str, path: Path) -> list[list[float]]:
-    text = _read_text(path)
+    text = read_text(path, "measurement")
     rows = [r for r in csv.reader(_io.StringIO(text)) if r and not r[0].strip().startswith("#")]
     if not rows or [c.strip() for c in rows[0]] != ["col_px", "row_px"]:
         raise ConfigError(f"{path}: expected a header line `col_px,row_px` (referenced by {where}), "
