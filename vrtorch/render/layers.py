@@ -8,8 +8,7 @@ banding), hard assignment gives round(t) weight 1 (the seed's method).
 """
 from __future__ import annotations
 
-import math
-
+import kornia
 import torch
 import torch.nn.functional as F
 from torch import Tensor
@@ -62,13 +61,15 @@ def _dilate(mask: Tensor, radius: int) -> Tensor:
 
 
 def _smooth(x: Tensor, radius: int) -> Tensor:
-    """Wide, cheap low-pass of (ch, H, W): area-downsample, 3x3 blur, bilinear
-    upsample. Only used for fill colours hidden behind nearer layers."""
+    """Wide, cheap Gaussian low-pass of (ch, H, W), sigma ~ radius / 2: blurred at
+    a resolution reduced by ~radius / 4 (antialiased) and resized back. Only
+    used for fill colours hidden behind nearer layers, which need no detail."""
     H, W = x.shape[-2:]
-    f = max(1, radius // 2)
-    small = F.avg_pool2d(x[None], f, stride=f, ceil_mode=True) if f > 1 else x[None]
-    small = F.avg_pool2d(F.pad(small, (1, 1, 1, 1), mode="replicate"), 3, stride=1)
-    return F.interpolate(small, size=(H, W), mode="bilinear", align_corners=False)[0]
+    f = max(1, radius // 4)
+    small = x[None] if f == 1 else kornia.geometry.transform.resize(
+        x[None], (max(1, H // f), max(1, W // f)), antialias=True)
+    small = kornia.filters.gaussian_blur2d(small, (7, 7), (2.0, 2.0), border_type="replicate")
+    return kornia.geometry.transform.resize(small, (H, W), interpolation="bilinear")[0]
 
 
 def occlusion_fill(colour: Tensor, weight: Tensor, hidden: Tensor, radius: int) -> tuple[Tensor, Tensor]:
