@@ -8,6 +8,8 @@ banding), hard assignment gives round(t) weight 1 (the seed's method).
 """
 from __future__ import annotations
 
+import math
+
 import kornia
 import torch
 import torch.nn.functional as F
@@ -52,22 +54,36 @@ def bounding_box(mask: Tensor, margin: int) -> tuple[int, int, int, int] | None:
 
 
 def _dilate(mask: Tensor, radius: int) -> Tensor:
-    """Square dilation of a (H, W) float mask, separable max-pooling."""
+    """Square dilation of a (H, W) float mask by at least ``radius`` pixels.
+
+    Wide radii are dilated on a grid coarser by ``f ~ radius / 8`` (max-pooled
+    down, dilated, expanded back), which can only grow the result by under
+    ``2 f`` pixels: the band it marks needs no finer edge."""
     if radius <= 0:
         return mask
-    k = 2 * radius + 1
-    m = F.max_pool2d(mask[None, None], (1, k), stride=1, padding=(0, radius))
-    return F.max_pool2d(m, (k, 1), stride=1, padding=(radius, 0))[0, 0]
+    H, W = mask.shape
+    f = max(1, radius // 8)
+    m = F.max_pool2d(mask[None, None], f, stride=f, ceil_mode=True) if f > 1 else mask[None, None]
+    r = -(-radius // f)  # ceil: never dilate less than asked
+    k = 2 * r + 1
+    m = F.max_pool2d(m, (1, k), stride=1, padding=(0, r))
+    m = F.max_pool2d(m, (k, 1), stride=1, padding=(r, 0))
+    if f > 1:
+        m = m.repeat_interleave(f, dim=-2).repeat_interleave(f, dim=-1)[..., :H, :W]
+    return m[0, 0]
 
 
 def _smooth(x: Tensor, radius: int) -> Tensor:
-    """Wide, cheap Gaussian low-pass of (ch, H, W), sigma ~ radius / 2: blurred at
-    a resolution reduced by ~radius / 4 (antialiased) and resized back. Only
-    used for fill colours hidden behind nearer layers, which need no detail."""
+    """Wide, cheap Gaussian low-pass of (ch, H, W), sigma ~ radius / 2: down a
+    Gaussian pyramid to a level ~radius / 4 coarser, blurred there, resized
+    back. Only used for fill colours hidden behind nearer layers, which need
+    no detail."""
     H, W = x.shape[-2:]
-    f = max(1, radius // 4)
-    small = x[None] if f == 1 else kornia.geometry.transform.resize(
-        x[None], (max(1, H // f), max(1, W // f)), antialias=True)
+    small = x[None]
+    for _ in range(max(0, int(math.log2(max(1, radius // 4))))):
+        if min(small.shape[-2:]) < 8:
+            break
+        small = kornia.geometry.transform.pyrdown(small, border_type="replicate")
     small = kornia.filters.gaussian_blur2d(small, (7, 7), (2.0, 2.0), border_type="replicate")
     return kornia.geometry.transform.resize(small, (H, W), interpolation="bilinear")[0]
 

@@ -245,19 +245,24 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
         nearest_radius = 0
         for k in reversed(ks):  # near to far: 'hidden' accumulates nearer layers' weight
             w = layer_weight(t_pad[b, 0], k, soft)
-            inner = w[margin:margin + H, margin:margin + W]
-            if not bool((inner > 0).any()):
+            inner = float(w[margin:margin + H, margin:margin + W].sum())
+            if inner == 0:
                 continue  # empty in this image: never built
-            pixels[k] += float(inner.sum())
-            premult, cover = occlusion_fill(padded[b], w, hidden, radius[k] + nearest_radius)
-            hidden = hidden + w
+            pixels[k] += inner
+            fill = radius[k] + nearest_radius
+            # All further work happens in the layer's own box, grown by its fill
+            # band and its PSF: nothing outside can receive any of its light.
+            ry0, ry1, rx0, rx1 = bounding_box(w > 0, fill + radius[k])
+            region = (slice(ry0, ry1), slice(rx0, rx1))
+            w_r = w[region]
+            premult, cover = occlusion_fill(padded[b][(slice(None), *region)], w_r, hidden[region], fill)
+            hidden[region] += w_r
             nearest_radius = max(nearest_radius, radius[k])
-            box = bounding_box(cover > 0, radius[k])
-            y0, y1, x0, x1 = box
+            y0, y1, x0, x1 = bounding_box(cover > 0, radius[k])
             data = torch.cat([premult, cover.expand(psf_channels, -1, -1)])[:, y0:y1, x0:x1]
             kernel = psfs[k] if psf_channels == 1 else torch.cat([psfs[k], psfs[k]])
             jobs.append(ConvJob(data, kernel, kernel_id=k))
-            where.append((b, k, box))
+            where.append((b, k, (ry0 + y0, ry0 + y1, rx0 + x0, rx0 + x1)))
     layer_seconds = time.perf_counter() - t0
 
     t0 = time.perf_counter()
