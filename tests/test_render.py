@@ -208,3 +208,30 @@ def test_bad_inputs_are_clear_errors():
     stack = psf_stack(eye, [0.0, 0.5], pixel_arcmin_for(FOV, 80), rays=1000)
     with pytest.raises(ConfigError, match="covers proximities 0..0.5 D"):
         render(img, depth, stack, fov_deg=FOV)
+
+
+def test_wide_psfs_on_a_coarser_grid_stay_close_to_full_resolution():
+    """Kernels of radius >= 2 lowres_radius go through a 2^l coarser grid; the
+    error against full resolution falls as the coarse kernel keeps more pixels."""
+    from vrtorch.render.convolve import ConvJob, convolve_jobs, shrink_kernel
+
+    eye = Wavefront.from_zernike({(3, 1): 0.2}, pupil_mm=5.0)
+    psf = psf_stack(eye, [4.0], 1.0, rays=250_000).psf[0]  # radius 41 px
+    g = torch.Generator().manual_seed(0)
+    data = F.avg_pool2d(torch.rand(1, 2, 160, 200, generator=g, dtype=torch.float64), 5, 1, 2)[0]
+    full = convolve_jobs([ConvJob(data, psf, 0)])[0]
+    inner = (slice(None), slice(40, -40), slice(40, -40))
+    peak = float(full.out[inner].max())
+    errors = {}
+    for lowres, path in ((8, "fft/4"), (16, "fft/2")):
+        job = convolve_jobs([ConvJob(data, psf, 0)], lowres_radius=lowres)[0]
+        assert full.path == "fft" and job.path == path
+        errors[lowres] = float((job.out - full.out)[inner].abs().max()) / peak
+    assert errors[16] < 0.003 and errors[8] < 0.01 and errors[16] < errors[8]
+    small = shrink_kernel(psf, 4)
+    assert small.shape[-1] % 2 == 1 and torch.allclose(small.sum((-2, -1)), psf.sum((-2, -1)))
+
+    def centroid_x(k):  # the chief ray stays on the centre pixel: centroids scale by 1/f
+        x = torch.arange(k.shape[-1], dtype=k.dtype) - k.shape[-1] // 2
+        return float((k.sum(-2) * x).sum(-1) / k.sum((-2, -1)))
+    assert centroid_x(small[0]) == pytest.approx(centroid_x(psf[0]) / 4, abs=1e-9)

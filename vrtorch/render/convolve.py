@@ -9,6 +9,7 @@ shared by every job (every image) that uses them.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -16,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-__all__ = ["ConvJob", "convolve_jobs", "fast_size", "DIRECT_MAX_KERNEL"]
+__all__ = ["ConvJob", "convolve_jobs", "fast_size", "shrink_kernel", "DIRECT_MAX_KERNEL"]
 
 DIRECT_MAX_KERNEL = 7  # kernels up to 7x7 go direct: cheaper than two FFTs at any window size
 DELTA_TOL = 1e-7  # a PSF with this much energy off-centre or less is a copy
@@ -35,6 +36,24 @@ def fast_size(n: int) -> int:
         m += 1
 
 
+def shrink_kernel(kernel: Tensor, f: int) -> Tensor:
+    """A (ch, k, k) kernel resampled to a grid ``f`` times coarser, its centre kept
+    on the centre pixel: each fine pixel at offset u is splatted bilinearly at
+    u / f. Sums are preserved (each slice still sums to its total)."""
+    ch, k, _ = kernel.shape
+    r = k // 2
+    r_low = -(-r // f) + 1
+    side = 2 * r_low + 1
+    pos = (torch.arange(k, dtype=kernel.dtype, device=kernel.device) - r) / f + r_low
+    i0 = pos.floor().long()
+    t = pos - i0
+    # Separable tent weights: fine index j -> coarse i0[j] (1 - t) and i0[j] + 1 (t).
+    M = kernel.new_zeros((side, k))
+    M[i0, torch.arange(k)] += 1 - t
+    M[(i0 + 1).clamp(max=side - 1), torch.arange(k)] += t
+    return M @ kernel @ M.T
+
+
 @dataclass
 class ConvJob:
     """One layer crop of one image to convolve. ``kernel_id`` names the PSF so
@@ -43,7 +62,7 @@ class ConvJob:
     data: Tensor  # (ch, h, w)
     kernel: Tensor  # (ch or 1, k, k)
     kernel_id: object
-    path: str = ""  # set by convolve_jobs: "fft", "direct" or "copy"
+    path: str = ""  # set by convolve_jobs: "fft", "fft/2", "fft/4", ..., "direct" or "copy"
     seconds: float = 0.0
     out: Tensor | None = field(default=None, repr=False)
 
@@ -64,13 +83,33 @@ def _direct(job: ConvJob) -> Tensor:
     return F.conv2d(job.data[None], weight, padding=k // 2, groups=ch)[0]
 
 
-def convolve_jobs(jobs: list[ConvJob], *, memory_bytes: int = 1 << 30) -> list[ConvJob]:
+def _shrink(job: ConvJob, lowres_radius: int | None) -> tuple[ConvJob, int]:
+    """A job on a grid coarser by ``f = 2^l`` if its kernel radius is at least
+    ``2 * lowres_radius`` (the coarse kernel keeps a radius >= lowres_radius):
+    box-averaged data, centre-kept resampled kernel. Returns (job, f)."""
+    r = job.kernel.shape[-1] // 2
+    if lowres_radius is None or r < 2 * lowres_radius:
+        return job, 1
+    f = 2 ** int(math.log2(r / lowres_radius))
+    ch, h, w = job.data.shape
+    data = F.pad(job.data, (0, -w % f, 0, -h % f))
+    small = F.avg_pool2d(data[None], f)[0]
+    return ConvJob(small, shrink_kernel(job.kernel, f), (job.kernel_id, f)), f
+
+
+def convolve_jobs(jobs: list[ConvJob], *, memory_bytes: int = 1 << 30,
+                  lowres_radius: int | None = None) -> list[ConvJob]:
     """Convolve every job in place (``job.out``, ``job.path``, ``job.seconds``).
 
     FFT work is chunked so that one chunk's complex spectra stay under
     ``memory_bytes``; a job's time is its share (by area) of its chunk's time.
+    With ``lowres_radius``, kernels of radius >= 2 lowres_radius are applied on
+    a grid coarser by a power of two (path ``"fft/f"``) and the result is
+    resized back bilinearly: a low-pass at the scale ``f`` that a blur that
+    wide hides.
     """
     fft_groups: dict[tuple[int, int], list[ConvJob]] = {}
+    shrunk: list[tuple[ConvJob, ConvJob, int]] = []
     for job in jobs:
         job.path = _path_for(job.kernel)
         t0 = time.perf_counter()
@@ -79,10 +118,13 @@ def convolve_jobs(jobs: list[ConvJob], *, memory_bytes: int = 1 << 30) -> list[C
         elif job.path == "direct":
             job.out = _direct(job)
         else:
-            r = job.kernel.shape[-1] // 2
-            h, w = job.data.shape[-2:]
+            work, f = _shrink(job, lowres_radius)
+            if f > 1:
+                shrunk.append((job, work, f))
+            r = work.kernel.shape[-1] // 2
+            h, w = work.data.shape[-2:]
             # Content may spread r beyond the crop; h + r keeps wrap-around outside the window.
-            fft_groups.setdefault((fast_size(h + r), fast_size(w + r)), []).append(job)
+            fft_groups.setdefault((fast_size(h + r), fast_size(w + r)), []).append(work)
             continue
         job.seconds = time.perf_counter() - t0
 
@@ -98,6 +140,13 @@ def convolve_jobs(jobs: list[ConvJob], *, memory_bytes: int = 1 << 30) -> list[C
                 continue
             _fft_chunk(chunk, n1, n2, spectra)
             chunk = [job] if job is not None else []
+    for job, work, f in shrunk:
+        t0 = time.perf_counter()
+        h, w = job.data.shape[-2:]
+        up = F.interpolate(work.out[None], scale_factor=f, mode="bilinear", align_corners=False)
+        job.out = up[0, :, :h, :w]
+        job.path = f"fft/{f}"
+        job.seconds = work.seconds + time.perf_counter() - t0
     return jobs
 
 

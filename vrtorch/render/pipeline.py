@@ -28,9 +28,10 @@ from vrtorch.render.layers import bounding_box, layer_coordinate, layer_weight, 
 __all__ = ["render", "RenderResult", "RenderReport", "LayerReport", "pixel_arcmin_for",
            "proximity_map", "QUALITY"]
 
-# quality -> (layer spacing in blur-diameter pixels, rays, PSF crop energy)
-QUALITY = {"draft": (4.0, 250_000, 0.995), "default": (2.0, 1_000_000, 0.999),
-           "high": (1.0, 4_000_000, 0.9999)}
+# quality -> (layer spacing in blur-diameter pixels, rays, PSF crop energy,
+#             PSF radius (px) kept on a coarser grid for wide PSFs, None: full resolution)
+QUALITY = {"draft": (4.0, 250_000, 0.995, 16), "default": (2.0, 1_000_000, 0.999, 48),
+           "high": (1.0, 4_000_000, 0.9999, None)}
 MAX_LAYERS = 96
 _CACHE: OrderedDict = OrderedDict()  # PSF slices, keyed by optics and sampling
 _CACHE_ENTRIES = 8
@@ -41,7 +42,7 @@ class LayerReport:
     proximity: float
     pixels: float  # total layer weight over all images (soft-assigned pixels count fractionally)
     psf_size: int
-    path: str  # "fft", "direct", "copy" or "skipped"
+    path: str  # "fft", "fft/2" (on a 2x coarser grid), ..., "direct", "copy" or "skipped"
     seconds: float
 
 
@@ -76,7 +77,9 @@ class RenderReport:
             dist = f"{1 / layer.proximity:.3g}" if layer.proximity > 1e-9 else "inf"
             lines.append(f"{layer.proximity:12.4f} {dist:>11} {layer.pixels:10.0f} {layer.psf_size:5d} "
                          f"{layer.path:>8} {1e3 * layer.seconds:8.1f}")
-        lines.append(f"layers: {len(self.layers)} ({self.count('fft')} fft, {self.count('direct')} direct, "
+        lowres = sum(1 for layer in self.layers if layer.path.startswith("fft/"))
+        lines.append(f"layers: {len(self.layers)} ({self.count('fft')} fft, "
+                     f"{lowres} fft on a coarser grid, {self.count('direct')} direct, "
                      f"{self.count('copy')} copy); PSFs {1e3 * self.psf_seconds:.0f} ms"
                      f"{' (cached)' if self.psf_cached else ''}, layering {1e3 * self.layer_seconds:.0f} ms, "
                      f"convolution {1e3 * self.convolve_seconds:.0f} ms, compositing "
@@ -159,7 +162,10 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
         method: PSF method, ``"rays"`` or ``"wave"``.
         channels: ``"mono"`` or ``"rgb"`` PSFs; default ``"rgb"`` (the eye's
             chromatic aberration) for a 3-channel image seen by an eye, else mono.
-        quality: ``"draft"``, ``"default"`` or ``"high"``: spacing, rays and PSF crop.
+        quality: ``"draft"``, ``"default"`` or ``"high"``: layer spacing, rays,
+            PSF crop energy, and how wide a PSF must be to be applied on a
+            coarser grid (radius >= 32 px draft, >= 96 px default, never high);
+            see ``QUALITY``.
         assignment: ``"soft"`` (two nearest layers, linear weights) or
             ``"hard"`` (nearest layer, the seed's method).
         generator: seeds the ray sampling; rendering itself is deterministic.
@@ -181,7 +187,7 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
     pixel_arcmin = pixel_arcmin_for(fov_deg, W)
     check_range("accommodation", accommodation, 0.0, 30.0, "D", error=ConfigError)
     prox = proximity_map(depth_m.to(dtype))
-    step_px, rays, energy = QUALITY[quality]
+    step_px, rays, energy, lowres_radius = QUALITY[quality]
 
     t0 = time.perf_counter()
     if isinstance(optics, PSFStack):
@@ -266,7 +272,7 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
     layer_seconds = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    convolve_jobs(jobs, memory_bytes=memory_bytes)
+    convolve_jobs(jobs, memory_bytes=memory_bytes, lowres_radius=lowres_radius)
     convolve_seconds = time.perf_counter() - t0
 
     # ------------------------------------------------------------- compositing
