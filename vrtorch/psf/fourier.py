@@ -76,26 +76,29 @@ def wave_psfs(wavefront: Wavefront, defocus: Tensor, wavelengths_nm: Tensor, siz
 
     m = size * s
     u = (torch.arange(m, dtype=dtype, device=device) - (m - 1) / 2) * (pitch_rad / s)  # rad, +x
-    v = -u  # row 0 is the top of the image, i.e. the largest +y angle
     out = torch.empty((defocus.numel(), size, size), dtype=dtype, device=device)
     energy = torch.empty(defocus.numel(), dtype=dtype, device=device)
     pupil_energy = float(amp.square().sum()) / dx ** 2
     per_slice = 16 * (2 * n * n + 2 * m * n + m * m)  # complex128 bytes of one slice's temporaries
     chunk = max(1, memory_bytes // per_slice)
-    for s0 in range(0, defocus.numel(), chunk):
-        d = defocus[s0:s0 + chunk].to(dtype=dtype, device=device)
-        lam_um = wavelengths_nm[s0:s0 + chunk].to(dtype=dtype, device=device) / 1000
-        phase = (2 * math.pi) * (W - d[:, None, None] * defocus_shape) / lam_um[:, None, None]
-        pupil = torch.polar(amp.expand_as(phase), phase).to(cdtype)
-        k = (-2j * math.pi) / (lam_um * 1e-3)  # per mm of pupil, per rad of angle
-        Bu = torch.exp(k[:, None, None] * u[None, :, None] * coord[None, None, :]).to(cdtype)
-        Bv = torch.exp(k[:, None, None] * v[None, :, None] * coord[None, None, :]).to(cdtype)
-        field = Bv @ pupil @ Bu.transpose(-1, -2)  # (c, m, m)
-        inten = (field.real.square() + field.imag.square()).to(dtype)
-        binned = inten.reshape(-1, size, s, size, s).sum(dim=(2, 4))
-        total = binned.sum(dim=(-2, -1))
-        out[s0:s0 + chunk] = binned / total[:, None, None]
-        # Window sum times the frequency cell (pitch / (s lambda))^2, over the field's energy.
-        cell = (pitch_rad / s / (lam_um * 1e-3)) ** 2
-        energy[s0:s0 + chunk] = total * cell / pupil_energy
+    for lam in wavelengths_nm.unique().tolist():
+        lam_um = lam / 1000
+        # Columns: exp(-i 2 pi u x / lambda) with u along +x. Rows run from +y at
+        # the top (v = -u), which makes their matrix the conjugate: built once.
+        Bu = torch.exp((-2j * math.pi / (lam_um * 1e-3)) * u[:, None] * coord[None, :]).to(cdtype)
+        Bv = Bu.conj()
+        cell = (pitch_rad / s / (lam_um * 1e-3)) ** 2  # frequency cell of one output sample
+        slices = torch.nonzero(wavelengths_nm == lam).flatten()
+        for c0 in range(0, slices.numel(), chunk):
+            idx = slices[c0:c0 + chunk].to(device)
+            d = defocus.to(device)[idx].to(dtype)
+            phase = (2 * math.pi / lam_um) * (W - d[:, None, None] * defocus_shape)
+            pupil = torch.polar(amp.expand_as(phase), phase).to(cdtype)
+            field = Bv @ pupil @ Bu.T  # (c, m, m)
+            inten = (field.real.square() + field.imag.square()).to(dtype)
+            binned = inten.reshape(-1, size, s, size, s).sum(dim=(2, 4))
+            total = binned.sum(dim=(-2, -1))
+            out[idx] = binned / total[:, None, None]
+            # Window sum times the frequency cell, over the field's energy (Parseval).
+            energy[idx] = total * cell / pupil_energy
     return out, energy

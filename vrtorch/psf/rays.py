@@ -116,13 +116,14 @@ def ray_psfs(wavefront: Wavefront, defocus: Tensor, size: int, pitch_mrad: float
     slice_of_ray = group.to(idx_dtype)
     chunk = max(1, chunk_elements // max(1, x.numel()))
     for d0 in range(0, D, chunk):
-        d = defocus[d0:d0 + chunk][:, group]  # (s, N): each ray's defocus at each depth
+        # Each ray's defocus at each depth: (s, 1) broadcast for one wavelength, else (s, N).
+        d = defocus[d0:d0 + chunk] if L == 1 else defocus[d0:d0 + chunk][:, group]
         col = a[0] - d * b[0]
         row = a[1] - d * b[1]
         c0, r0 = col.floor(), row.floor()
         fc, fr = col.sub_(c0), row.sub_(r0)
         depth = torch.arange(d0, d0 + d.shape[0], device=device, dtype=idx_dtype)[:, None]
-        first = depth * L + slice_of_ray  # (s, N) slice index
+        first = depth * L + slice_of_ray if L > 1 else depth  # slice index
         idx = (r0.to(idx_dtype) * side + c0.to(idx_dtype)).add_((first * side + 1) * side + 1)
         # Bilinear weights for (r0, c0), (r0 + 1, c0), (r0, c0 + 1), (r0 + 1, c0 + 1).
         both = fc * fr
