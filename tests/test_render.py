@@ -47,7 +47,7 @@ def test_single_depth_is_one_convolution():
     stack = psf_stack(eye, [0.25], pixel_arcmin_for(FOV, img.shape[-1]), rays=40_000)
     depth = torch.full((1, 1, 64, 80), 4.0, dtype=torch.float64)  # 0.25 D
     out = render(img, depth, stack, fov_deg=FOV).image
-    want = convolve_reflect(img, stack.crop(QUALITY["default"][2]).psf[0, 0])
+    want = convolve_reflect(img, stack.crop(QUALITY["default"].crop_energy).psf[0, 0])
     assert torch.allclose(out, want, atol=1e-10)
 
 
@@ -235,3 +235,19 @@ def test_wide_psfs_on_a_coarser_grid_stay_close_to_full_resolution():
         x = torch.arange(k.shape[-1], dtype=k.dtype) - k.shape[-1] // 2
         return float((k.sum(-2) * x).sum(-1) / k.sum((-2, -1)))
     assert centroid_x(small[0]) == pytest.approx(centroid_x(psf[0]) / 4, abs=1e-9)
+
+
+def test_default_layer_count_is_capped_on_continuous_surfaces():
+    """On a slanted plane, thinner layers composite worse (each hides its neighbours):
+    the default spacing keeps at most 16 layers, and does better than 4x as many."""
+    H, W = 64, 128
+    img = textured(H=H, W=W)
+    depth = (1 / torch.linspace(0.2, 3.2, W)).expand(1, 1, H, W).contiguous()
+    eye = Wavefront.from_zernike({(3, 1): 0.05}, pupil_mm=5.7)
+    ref = render_reference(img, depth, eye, fov_deg=6.0, channels="mono")
+    default = render(img, depth, eye, fov_deg=6.0, channels="mono")
+    fine = render(img, depth, eye, fov_deg=6.0, channels="mono", layer_spacing=3.0 / 64)
+    assert len(default.report.layers) <= 17 < len(fine.report.layers)
+    err = {k: float((r.image - ref).abs()[..., 16:-16, 16:-16].mean()) for k, r in
+           (("default", default), ("fine", fine))}
+    assert err["default"] < err["fine"]

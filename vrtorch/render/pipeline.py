@@ -13,6 +13,7 @@ import math
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -28,10 +29,20 @@ from vrtorch.render.layers import bounding_box, layer_coordinate, layer_weight, 
 __all__ = ["render", "RenderResult", "RenderReport", "LayerReport", "pixel_arcmin_for",
            "proximity_map", "QUALITY"]
 
-# quality -> (layer spacing in blur-diameter pixels, rays, PSF crop energy,
-#             PSF radius (px) kept on a coarser grid for wide PSFs, None: full resolution)
-QUALITY = {"draft": (4.0, 250_000, 0.995, 16), "default": (2.0, 1_000_000, 0.999, 48),
-           "high": (1.0, 4_000_000, 0.9999, None)}
+# The layer cap matters: far-to-near compositing lets each layer's blurred
+# coverage hide its neighbours, which on a continuous surface costs more the
+# thinner the layers (docs/benchmarks.md, "Error against layer spacing").
+class Quality(NamedTuple):
+    step_px: float  # blur-diameter step between layers, pixels
+    max_layers: int  # most layers over the scene's proximity range (default spacing)
+    rays: int  # rays per PSF stack
+    crop_energy: float  # PSFs are cropped to this fraction of their energy
+    lowres_radius: int | None  # PSFs of radius >= 2x this go on a coarser grid
+
+
+QUALITY = {"draft": Quality(4.0, 8, 250_000, 0.995, 16),
+           "default": Quality(2.0, 16, 1_000_000, 0.999, 48),
+           "high": Quality(1.0, 32, 4_000_000, 0.9999, None)}
 MAX_LAYERS = 96
 _CACHE: OrderedDict = OrderedDict()  # PSF slices, keyed by optics and sampling
 _CACHE_ENTRIES = 8
@@ -158,7 +169,8 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
         accommodation: diopters (>= 0) the eye focuses on top of its refraction.
         pupil_mm: render pupil (<= the measured one); default the measured one.
         layer_spacing: diopters between layers; default the spacing at which
-            the blur-diameter step is ``QUALITY[quality][0]`` pixels.
+            the blur-diameter step is 2 pixels (quality "default"), widened so
+            that the scene's proximity range holds at most 16 layers.
         method: PSF method, ``"rays"`` or ``"wave"``.
         channels: ``"mono"`` or ``"rgb"`` PSFs; default ``"rgb"`` (the eye's
             chromatic aberration) for a 3-channel image seen by an eye, else mono.
@@ -187,7 +199,7 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
     pixel_arcmin = pixel_arcmin_for(fov_deg, W)
     check_range("accommodation", accommodation, 0.0, 30.0, "D", error=ConfigError)
     prox = proximity_map(depth_m.to(dtype))
-    step_px, rays, energy, lowres_radius = QUALITY[quality]
+    step_px, max_layers, rays, energy, lowres_radius = QUALITY[quality]
 
     t0 = time.perf_counter()
     if isinstance(optics, PSFStack):
@@ -201,7 +213,8 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
         if channels is None:
             channels = "rgb" if (C == 3 and is_eye) else "mono"
         pitch_mrad = pixel_arcmin * ARCMIN_RAD * 1e3
-        spacing = layer_spacing or step_px * pitch_mrad / wf.pupil_mm
+        spread = float(prox.max() - prox.min())
+        spacing = layer_spacing or max(step_px * pitch_mrad / wf.pupil_mm, spread / max_layers)
         check_range("layer_spacing", spacing, 1e-4, 10.0, "D", error=ConfigError)
         anchor = accommodation - wf.refraction().M  # the far point: exactly sharp on a layer
         seed = 0 if generator is None else int(torch.randint(2 ** 31 - 1, (1,), generator=generator))

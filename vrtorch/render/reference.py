@@ -49,7 +49,7 @@ def render_reference(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float,
     levels = q.unique()
     seed = 0 if generator is None else int(torch.randint(2 ** 31 - 1, (1,), generator=generator))
     stack = psf_stack(wf, (levels * step).tolist(), pixel_arcmin, accommodation=accommodation,
-                      method=method, rays=QUALITY[quality][1], channels=channels, seed=seed,
+                      method=method, rays=QUALITY[quality].rays, channels=channels, seed=seed,
                       chromatic_aberration=is_eye)
     r = stack.size // 2
     mode = "reflect" if r < min(H, W) else "replicate"
