@@ -8,8 +8,6 @@ banding), hard assignment gives round(t) weight 1 (the seed's method).
 """
 from __future__ import annotations
 
-import math
-
 import kornia
 import torch
 import torch.nn.functional as F
@@ -25,12 +23,13 @@ def layer_coordinate(proximity: Tensor, anchor: float, spacing: float) -> Tensor
 
 def used_layers(t: Tensor, soft: bool) -> list[int]:
     """Indices of layers that receive any weight, ascending."""
-    if soft:
-        lo = torch.floor(t)
-        ks = torch.cat([lo.unique(), (lo[t > lo] + 1).unique()]).unique()  # k + 1 only if t > k
-    else:
-        ks = torch.round(t).unique()
-    return [int(k) for k in ks.tolist()]
+    base = torch.floor(t) if soft else torch.round(t)
+    k0 = int(base.min())
+    counts = torch.bincount((base - k0).long().flatten())
+    if soft:  # k + 1 receives weight only where t > k
+        above = (base[t > base] - k0 + 1).long()
+        counts = torch.cat([counts, counts.new_zeros(1)]) + torch.bincount(above, minlength=counts.numel() + 1)
+    return [k0 + int(i) for i in torch.nonzero(counts).flatten().tolist()]
 
 
 def layer_weight(t: Tensor, k: int, soft: bool) -> Tensor:
@@ -74,16 +73,12 @@ def _dilate(mask: Tensor, radius: int) -> Tensor:
 
 
 def _smooth(x: Tensor, radius: int) -> Tensor:
-    """Wide, cheap Gaussian low-pass of (ch, H, W), sigma ~ radius / 2: down a
-    Gaussian pyramid to a level ~radius / 4 coarser, blurred there, resized
-    back. Only used for fill colours hidden behind nearer layers, which need
-    no detail."""
+    """Wide, cheap Gaussian low-pass of (ch, H, W), sigma ~ radius / 2: box-averaged
+    down by ~radius / 4, Gaussian-blurred there (kornia), resized back. Only used
+    for fill colours hidden behind nearer layers, which need no detail."""
     H, W = x.shape[-2:]
-    small = x[None]
-    for _ in range(max(0, int(math.log2(max(1, radius // 4))))):
-        if min(small.shape[-2:]) < 8:
-            break
-        small = kornia.geometry.transform.pyrdown(small, border_type="replicate")
+    f = max(1, min(radius // 4, H // 4, W // 4))
+    small = F.avg_pool2d(x[None], f, ceil_mode=True) if f > 1 else x[None]
     small = kornia.filters.gaussian_blur2d(small, (7, 7), (2.0, 2.0), border_type="replicate")
     return kornia.geometry.transform.resize(small, (H, W), interpolation="bilinear")[0]
 
