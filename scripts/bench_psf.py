@@ -52,6 +52,7 @@ from vrtorch.optics.zernike import num_terms  # noqa: E402
 from vrtorch.psf.build import psf_stack  # noqa: E402
 from vrtorch.psf.rays import ray_extent_px  # noqa: E402
 from vrtorch.psf.stack import ARCMIN_RAD  # noqa: E402
+from benchlib import Report  # scripts/benchlib.py (run as scripts/NAME.py)
 
 SEED_SECONDS = 26.0  # Barsky 2002, Table 1: 1M rays into 26 DPSFs on a 2.4 GHz Pentium 4
 PUPIL_MM = 5.7  # the seed's rendering pupil
@@ -60,27 +61,6 @@ DEEPINV_FC = 0.2  # deepinv's default cutoff NA * pixel / lambda (Nyquist needs 
 
 
 # --------------------------------------------------------------------------- helpers
-class Report:
-    """Collects printed lines (Markdown) and raw results."""
-
-    def __init__(self):
-        self.lines: list[str] = []
-        self.data: dict = {}
-
-    def say(self, text: str = "") -> None:
-        print(text, flush=True)
-        self.lines.append(text)
-
-    def table(self, header: list[str], rows: list[list]) -> None:
-        cells = [[str(c) for c in r] for r in rows]
-        widths = [max(len(h), *(len(r[i]) for r in cells)) if cells else len(h)
-                  for i, h in enumerate(header)]
-        fmt = lambda r: "| " + " | ".join(c.ljust(w) for c, w in zip(r, widths)) + " |"  # noqa: E731
-        self.say(fmt(header))
-        self.say("|" + "|".join("-" * (w + 2) for w in widths) + "|")
-        for r in cells:
-            self.say(fmt(r))
-        self.say()
 
 
 def timed(fns: dict, repeat: int, warmup: int = 1) -> dict[str, list[float]]:

@@ -70,6 +70,7 @@ from vrtorch.render.layers import layer_coordinate, layer_weight, occlusion_fill
 from vrtorch.render.pipeline import QUALITY, pixel_arcmin_for, proximity_map  # noqa: E402
 from vrtorch.render.reference import render_reference  # noqa: E402
 from vrtorch.scenes import get_scene  # noqa: E402
+from benchlib import Report  # scripts/benchlib.py (run as scripts/NAME.py)
 
 # vrtorch.render is also the function render(); reach the modules through importlib.
 pipeline = importlib.import_module("vrtorch.render.pipeline")
@@ -93,34 +94,6 @@ SIZES = [(256, 192), (512, 384), (1024, 768), (2048, 1536)]
 
 
 # --------------------------------------------------------------------------- helpers
-class Report:
-    """Collects printed lines (Markdown) and raw results."""
-
-    def __init__(self):
-        self.lines: list[str] = []
-        self.data: dict = {}
-
-    def say(self, text: str = "") -> None:
-        print(text, flush=True)
-        self.lines.append(text)
-
-    def block(self, text: str) -> None:
-        self.say("```")
-        for line in str(text).splitlines():
-            self.say(line)
-        self.say("```")
-        self.say()
-
-    def table(self, header: list[str], rows: list[list]) -> None:
-        cells = [[str(c) for c in r] for r in rows]
-        widths = [max(len(h), *(len(r[i]) for r in cells)) if cells else len(h)
-                  for i, h in enumerate(header)]
-        fmt = lambda r: "| " + " | ".join(c.ljust(w) for c, w in zip(r, widths)) + " |"  # noqa: E731
-        self.say(fmt(header))
-        self.say("|" + "|".join("-" * (w + 2) for w in widths) + "|")
-        for r in cells:
-            self.say(fmt(r))
-        self.say()
 
 
 def load() -> float:

@@ -1,0 +1,32 @@
+"""Shared helpers of the benchmark scripts: tables printed as Markdown and kept."""
+from __future__ import annotations
+
+
+class Report:
+    """Collects printed lines (Markdown) and raw results."""
+
+    def __init__(self):
+        self.lines: list[str] = []
+        self.data: dict = {}
+
+    def say(self, text: str = "") -> None:
+        print(text, flush=True)
+        self.lines.append(text)
+
+    def block(self, text: str) -> None:
+        self.say("```")
+        for line in str(text).splitlines():
+            self.say(line)
+        self.say("```")
+        self.say()
+
+    def table(self, header: list[str], rows: list[list]) -> None:
+        cells = [[str(c) for c in r] for r in rows]
+        widths = [max(len(h), *(len(r[i]) for r in cells)) if cells else len(h)
+                  for i, h in enumerate(header)]
+        fmt = lambda r: "| " + " | ".join(c.ljust(w) for c, w in zip(r, widths)) + " |"  # noqa: E731
+        self.say(fmt(header))
+        self.say("|" + "|".join("-" * (w + 2) for w in widths) + "|")
+        for r in cells:
+            self.say(fmt(r))
+        self.say()
