@@ -251,3 +251,16 @@ def test_default_layer_count_is_capped_on_continuous_surfaces():
     err = {k: float((r.image - ref).abs()[..., 16:-16, 16:-16].mean()) for k, r in
            (("default", default), ("fine", fine))}
     assert err["default"] < err["fine"]
+
+
+def test_empty_batch_and_tiny_images():
+    eye = Wavefront.from_refraction(-1.0, pupil_mm=4.0)
+    empty = render(torch.zeros(0, 3, 32, 32), torch.ones(0, 1, 32, 32), eye, fov_deg=FOV)
+    assert empty.image.shape == (0, 3, 32, 32) and empty.report.batch == 0
+    for H, W in ((2, 3), (1, 1)):  # huge pixels: one layer, a copy or a tiny kernel
+        img = torch.rand(1, 1, H, W, generator=torch.Generator().manual_seed(H))
+        out = render(img, torch.full((1, 1, H, W), 0.5), eye, fov_deg=FOV, quality="draft").image
+        assert out.shape == img.shape and torch.isfinite(out).all()
+        assert float(out.mean()) == pytest.approx(float(img.mean()), rel=0.05)
+    with pytest.raises(ConfigError, match="layer_spacing: expected a value in"):
+        render(textured(), blocky_depth(), eye, fov_deg=FOV, layer_spacing=50.0)

@@ -76,7 +76,7 @@ def psf_stack(optics, proximities, pixel_arcmin: float, *, accommodation: float 
     if prox.numel() == 0:
         raise OpticsError("proximities: expected at least one proximity (diopters), got none")
     check_finite("proximities", prox)
-    pitch = check_range("pixel_arcmin", pixel_arcmin, 0.0, 600.0, "arcmin", low_open=True) * ARCMIN_RAD
+    pitch = check_range("pixel_arcmin", pixel_arcmin, 0.0, 10800.0, "arcmin", low_open=True) * ARCMIN_RAD
     check_range("accommodation", accommodation, 0.0, 30.0, "D")
     if method not in ("rays", "wave"):
         raise OpticsError(f"method: expected 'rays' or 'wave', got {method!r}")

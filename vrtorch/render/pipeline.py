@@ -199,6 +199,8 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
     pixel_arcmin = pixel_arcmin_for(fov_deg, W)
     check_range("accommodation", accommodation, 0.0, 30.0, "D", error=ConfigError)
     prox = proximity_map(depth_m.to(dtype))
+    if B == 0:  # nothing to render: an empty result of the right shape, dtype and device
+        return RenderResult(image.clone(), RenderReport((H, W), 0, pixel_arcmin, 0.0, accommodation))
     step_px, max_layers, rays, energy, lowres_radius = QUALITY[quality]
 
     t0 = time.perf_counter()
@@ -213,9 +215,10 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
         if channels is None:
             channels = "rgb" if (C == 3 and is_eye) else "mono"
         pitch_mrad = pixel_arcmin * ARCMIN_RAD * 1e3
+        if layer_spacing is not None:
+            check_range("layer_spacing", layer_spacing, 1e-4, 10.0, "D", error=ConfigError)
         spread = float(prox.max() - prox.min())
         spacing = layer_spacing or max(step_px * pitch_mrad / wf.pupil_mm, spread / max_layers)
-        check_range("layer_spacing", spacing, 1e-4, 10.0, "D", error=ConfigError)
         anchor = accommodation - wf.refraction().M  # the far point: exactly sharp on a layer
         seed = 0 if generator is None else int(torch.randint(2 ** 31 - 1, (1,), generator=generator))
         wf = wf.to(dtype=dtype, device=device)
