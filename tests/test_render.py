@@ -237,20 +237,23 @@ def test_wide_psfs_on_a_coarser_grid_stay_close_to_full_resolution():
     assert centroid_x(small[0]) == pytest.approx(centroid_x(psf[0]) / 4, abs=1e-9)
 
 
-def test_default_layer_count_is_capped_on_continuous_surfaces():
-    """On a slanted plane, thinner layers composite worse (each hides its neighbours):
-    the default spacing keeps at most 16 layers, and does better than 4x as many."""
+def test_thinner_layers_converge_on_continuous_surfaces():
+    """A slanted plane has no depth jump: its layers add instead of hiding one
+    another, so the error against the exact scatter falls as the layers get
+    thinner; the default keeps at most 16 layers over the scene."""
     H, W = 64, 128
     img = textured(H=H, W=W)
     depth = (1 / torch.linspace(0.2, 3.2, W)).expand(1, 1, H, W).contiguous()
     eye = Wavefront.from_zernike({(3, 1): 0.05}, pupil_mm=5.7)
     ref = render_reference(img, depth, eye, fov_deg=6.0, channels="mono")
-    default = render(img, depth, eye, fov_deg=6.0, channels="mono")
-    fine = render(img, depth, eye, fov_deg=6.0, channels="mono", layer_spacing=3.0 / 64)
-    assert len(default.report.layers) <= 17 < len(fine.report.layers)
-    err = {k: float((r.image - ref).abs()[..., 16:-16, 16:-16].mean()) for k, r in
-           (("default", default), ("fine", fine))}
-    assert err["default"] < err["fine"]
+    err, layers = {}, {}
+    for name, spacing in (("coarse", 0.8), ("default", None), ("fine", 3.0 / 64)):
+        r = render(img, depth, eye, fov_deg=6.0, channels="mono", layer_spacing=spacing)
+        err[name] = float((r.image - ref).abs()[..., 16:-16, 16:-16].mean())
+        layers[name] = len(r.report.layers)
+    assert layers["default"] <= 17 < layers["fine"]
+    assert err["fine"] <= err["default"] < err["coarse"]
+    assert err["default"] < 2e-3
 
 
 def test_empty_batch_and_tiny_images():

@@ -13,7 +13,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-__all__ = ["layer_coordinate", "layer_weight", "used_layers", "occlusion_fill", "bounding_box"]
+__all__ = ["layer_coordinate", "layer_weight", "used_layers", "occlusion_fill", "bounding_box",
+           "occlusion_zone"]
 
 
 def layer_coordinate(proximity: Tensor, anchor: float, spacing: float) -> Tensor:
@@ -81,6 +82,36 @@ def _smooth(x: Tensor, radius: int) -> Tensor:
     small = F.avg_pool2d(x[None], f, ceil_mode=True) if f > 1 else x[None]
     small = kornia.filters.gaussian_blur2d(small, (7, 7), (2.0, 2.0), border_type="replicate")
     return kornia.geometry.transform.resize(small, (H, W), interpolation="bilinear")[0]
+
+
+def occlusion_zone(t: Tensor, jump: float, radius: int) -> tuple[Tensor, Tensor]:
+    """Where occlusion matters, near depth jumps (two neighbouring pixels whose
+    layer coordinates differ by more than ``jump``). Elsewhere the scene is a
+    continuous surface, whose layers must add rather than hide one another
+    (each thin layer's blurred coverage would otherwise occlude its neighbours).
+
+    Returns ``(fill, hide)``, each (H, W) in [0, 1]: ``fill`` (how much layers
+    are extended behind occluders) is 1 within ``radius`` of a jump and falls
+    smoothly to 0 by about ``2 radius``; ``hide`` (the weight of 'over' in
+    compositing) is 1 wherever there is any fill, so filled content is always
+    fully hidden, and falls smoothly to 0 by about ``4 radius``. Soft edges keep
+    both switches from drawing seams.
+    """
+    edge = torch.zeros_like(t, dtype=torch.bool)
+    dx = (t[:, 1:] - t[:, :-1]).abs() > jump
+    dy = (t[1:, :] - t[:-1, :]).abs() > jump
+    edge[:, 1:] |= dx
+    edge[:, :-1] |= dx
+    edge[1:, :] |= dy
+    edge[:-1, :] |= dy
+    if not bool(edge.any()):
+        return torch.zeros_like(t), torch.zeros_like(t)
+    edge = edge.to(t.dtype)
+    fill = _smooth(_dilate(edge, 2 * radius)[None], radius)[0].clamp(0, 1)
+    fill = torch.where(fill > 1e-3, fill, 0.0)
+    hide = torch.maximum((fill > 0).to(t.dtype),
+                         _smooth(_dilate(edge, 4 * radius)[None], radius)[0].clamp(0, 1))
+    return fill, hide
 
 
 def occlusion_fill(colour: Tensor, weight: Tensor, hidden: Tensor, radius: int) -> tuple[Tensor, Tensor]:

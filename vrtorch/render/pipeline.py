@@ -5,7 +5,10 @@ executed: proximity layers at constant dioptric spacing anchored on the far
 point; soft assignment; occlusion fill; premultiplied colour and coverage
 convolved together with each layer's PSF (batched FFT, direct or copy);
 compositing far to near; reflected borders so edges neither darken nor
-brighten. The report lists what every layer cost and what was skipped.
+brighten. Occlusion (the fill, and the 'over' of compositing) acts only
+within reach of a depth jump; on continuous surfaces layers add, so that thin
+layers of one surface do not hide each other. The report lists what every
+layer cost and what was skipped.
 """
 from __future__ import annotations
 
@@ -24,14 +27,15 @@ from vrtorch.optics.camera import ThinLens
 from vrtorch.psf import PSFStack, as_wavefront, psf_stack
 from vrtorch.psf.stack import ARCMIN_RAD
 from vrtorch.render.convolve import ConvJob, convolve_jobs
-from vrtorch.render.layers import bounding_box, layer_coordinate, layer_weight, occlusion_fill, used_layers
+from vrtorch.render.layers import (bounding_box, layer_coordinate, layer_weight, occlusion_fill,
+                                   occlusion_zone, used_layers)
 
 __all__ = ["render", "RenderResult", "RenderReport", "LayerReport", "pixel_arcmin_for",
            "proximity_map", "QUALITY"]
 
-# The layer cap matters: far-to-near compositing lets each layer's blurred
-# coverage hide its neighbours, which on a continuous surface costs more the
-# thinner the layers (docs/benchmarks.md, "Error against layer spacing").
+# The layer cap bounds the cost on scenes with a wide range of depth; accuracy
+# keeps improving with thinner layers (docs/benchmarks.md, "Error against
+# layer spacing").
 class Quality(NamedTuple):
     step_px: float  # blur-diameter step between layers, pixels
     max_layers: int  # most layers over the scene's proximity range (default spacing)
@@ -44,6 +48,10 @@ QUALITY = {"draft": Quality(4.0, 8, 250_000, 0.995, 16),
            "default": Quality(2.0, 16, 1_000_000, 0.999, 48),
            "high": Quality(1.0, 32, 4_000_000, 0.9999, None)}
 MAX_LAYERS = 96
+# Neighbouring pixels whose blur diameters (p |dP|) differ by more than this
+# many pixels meet at a depth jump, where occlusion acts; across a continuous
+# surface the blur changes far less from one pixel to the next.
+JUMP_BLUR_PX = 1.0
 _CACHE: OrderedDict = OrderedDict()  # PSF slices, keyed by optics and sampling
 _CACHE_ENTRIES = 8
 
@@ -197,6 +205,7 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
     B, C, H, W = image.shape
     dtype, device = image.dtype, image.device
     pixel_arcmin = pixel_arcmin_for(fov_deg, W)
+    pitch_mrad = pixel_arcmin * ARCMIN_RAD * 1e3
     check_range("accommodation", accommodation, 0.0, 30.0, "D", error=ConfigError)
     prox = proximity_map(depth_m.to(dtype))
     if B == 0:  # nothing to render: an empty result of the right shape, dtype and device
@@ -209,12 +218,13 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
         anchor, spacing = _stack_grid(stack, pixel_arcmin)
         psf_for = lambda ks: {k: _crop_slice(stack.psf[k].to(dtype=dtype, device=device), energy) for k in ks}  # noqa: E731
         cached, key = False, None
+        pupil = stack.meta.get("pupil_mm")
     else:
         wf = as_wavefront(optics, pupil_mm)
+        pupil = wf.pupil_mm
         is_eye = not isinstance(optics, ThinLens)
         if channels is None:
             channels = "rgb" if (C == 3 and is_eye) else "mono"
-        pitch_mrad = pixel_arcmin * ARCMIN_RAD * 1e3
         if layer_spacing is not None:
             check_range("layer_spacing", layer_spacing, 1e-4, 10.0, "D", error=ConfigError)
         spread = float(prox.max() - prox.min())
@@ -259,12 +269,17 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
     mode = "reflect" if margin < min(H, W) else "replicate"
     padded = F.pad(image, (margin,) * 4, mode=mode) if margin else image
     t_pad = F.pad(t, (margin,) * 4, mode=mode) if margin else t
+    # The jump in layer units: blur diameter changes by p * spacing per layer.
+    jump = JUMP_BLUR_PX * pitch_mrad / (pupil * spacing) if pupil else 0.5
+    zones: list[Tensor] = []  # per image: weight of 'over' (1 near depth jumps, 0 on smooth surfaces)
     jobs: list[ConvJob] = []
     where: list[tuple[int, int, tuple[int, int, int, int]]] = []  # (image, layer, box)
     pixels = dict.fromkeys(ks, 0.0)
     for b in range(B):
         hidden = torch.zeros_like(t_pad[b, 0])
         nearest_radius = 0
+        fill_zone, hide_zone = occlusion_zone(t_pad[b, 0], jump, 2 * margin + 1)
+        zones.append(hide_zone)
         for k in reversed(ks):  # near to far: 'hidden' accumulates nearer layers' weight
             w = layer_weight(t_pad[b, 0], k, soft)
             inner = float(w[margin:margin + H, margin:margin + W].sum())
@@ -277,7 +292,8 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
             ry0, ry1, rx0, rx1 = bounding_box(w > 0, fill + radius[k])
             region = (slice(ry0, ry1), slice(rx0, rx1))
             w_r = w[region]
-            premult, cover = occlusion_fill(padded[b][(slice(None), *region)], w_r, hidden[region], fill)
+            premult, cover = occlusion_fill(padded[b][(slice(None), *region)], w_r,
+                                            hidden[region] * fill_zone[region], fill)
             hidden[region] += w_r
             nearest_radius = max(nearest_radius, radius[k])
             y0, y1, x0, x1 = bounding_box(cover > 0, radius[k])
@@ -297,10 +313,13 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
     cover_all = torch.zeros((B, psf_channels) + padded.shape[-2:], dtype=dtype, device=device)
     for job, (b, k, (y0, y1, x0, x1)) in sorted(zip(jobs, where), key=lambda jw: (jw[1][0], jw[1][1])):
         colour, alpha = job.out[:C], job.out[C:].clamp(0, 1)  # far (small k) first
+        # 'Over' near depth jumps, plain addition on continuous surfaces; colour and
+        # coverage accumulate alike, so the normalisation below keeps flat colour flat.
+        hide = alpha * zones[b][y0:y1, x0:x1]
         region = out[b, :, y0:y1, x0:x1]
-        out[b, :, y0:y1, x0:x1] = colour + (1 - alpha) * region
+        out[b, :, y0:y1, x0:x1] = colour + (1 - hide) * region
         acc = cover_all[b, :, y0:y1, x0:x1]
-        cover_all[b, :, y0:y1, x0:x1] = alpha + (1 - alpha) * acc
+        cover_all[b, :, y0:y1, x0:x1] = alpha + (1 - hide) * acc
     out = out[..., margin:margin + H, margin:margin + W]
     cover_all = cover_all[..., margin:margin + H, margin:margin + W]
     # Coverage short of 1 (PSF crop, thin fill bands) would darken; normalise it away and report it.
