@@ -32,7 +32,6 @@ import argparse
 import json
 import math
 import os
-import platform
 import statistics
 import sys
 import time
@@ -52,7 +51,7 @@ from vrtorch.optics.zernike import num_terms  # noqa: E402
 from vrtorch.psf.build import psf_stack  # noqa: E402
 from vrtorch.psf.rays import ray_extent_px  # noqa: E402
 from vrtorch.psf.stack import ARCMIN_RAD  # noqa: E402
-from benchlib import Report  # scripts/benchlib.py (run as scripts/NAME.py)
+from benchlib import Report, cpu_name  # scripts/benchlib.py (run as scripts/NAME.py)
 
 SEED_SECONDS = 26.0  # Barsky 2002, Table 1: 1M rays into 26 DPSFs on a 2.4 GHz Pentium 4
 PUPIL_MM = 5.7  # the seed's rendering pupil
@@ -90,12 +89,7 @@ def fmt_rate(r: float) -> str:
 
 
 def environment() -> dict:
-    cpu = platform.processor() or "?"
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
+    cpu = cpu_name()
     try:
         import deepinv
         deepinv_version = deepinv.__version__

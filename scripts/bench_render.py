@@ -42,7 +42,6 @@ import importlib
 import json
 import math
 import os
-import platform
 import pstats
 import re
 import shutil
@@ -70,7 +69,7 @@ from vrtorch.render.layers import layer_coordinate, layer_weight, occlusion_fill
 from vrtorch.render.pipeline import QUALITY, pixel_arcmin_for, proximity_map  # noqa: E402
 from vrtorch.render.reference import render_reference  # noqa: E402
 from vrtorch.scenes import get_scene  # noqa: E402
-from benchlib import Report  # scripts/benchlib.py (run as scripts/NAME.py)
+from benchlib import Report, cpu_name  # scripts/benchlib.py (run as scripts/NAME.py)
 
 # vrtorch.render is also the function render(); reach the modules through importlib.
 pipeline = importlib.import_module("vrtorch.render.pipeline")
@@ -124,12 +123,7 @@ def fmt_s(t: float) -> str:
 
 
 def environment() -> dict:
-    cpu = platform.processor() or "?"
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
+    cpu = cpu_name()
     import kornia
     import subprocess
     root = Path(__file__).resolve().parents[1]

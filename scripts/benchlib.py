@@ -1,6 +1,8 @@
 """Shared helpers of the benchmark scripts: tables printed as Markdown and kept."""
 from __future__ import annotations
 
+import platform
+
 
 class Report:
     """Collects printed lines (Markdown) and raw results."""
@@ -30,3 +32,14 @@ class Report:
         for r in cells:
             self.say(fmt(r))
         self.say()
+
+
+def cpu_name() -> str:
+    """The CPU's model name (from /proc/cpuinfo where there is one)."""
+    cpu = platform.processor() or "?"
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return cpu
