@@ -133,13 +133,14 @@ def convolve_jobs(jobs: list[ConvJob], *, memory_bytes: int = 1 << 30,
         per_channel = 8 * n1 * (n2 // 2 + 1) * (2 if group[0].data.dtype == torch.float64 else 1)
         budget = max(1, memory_bytes // (3 * per_channel))  # input, product and output spectra
         chunk: list[ConvJob] = []
-        for job in group + [None]:
-            if job is not None and (not chunk or sum(j.data.shape[0] for j in chunk)
-                                    + job.data.shape[0] <= budget):
-                chunk.append(job)
-                continue
-            _fft_chunk(chunk, n1, n2, spectra)
-            chunk = [job] if job is not None else []
+        channels = 0
+        for job in group:
+            if chunk and channels + job.data.shape[0] > budget:
+                _fft_chunk(chunk, n1, n2, spectra)
+                chunk, channels = [], 0
+            chunk.append(job)
+            channels += job.data.shape[0]
+        _fft_chunk(chunk, n1, n2, spectra)
     for job, work, f in shrunk:
         t0 = time.perf_counter()
         h, w = job.data.shape[-2:]

@@ -249,7 +249,6 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
         lo, hi = float(stack.proximities[0]), float(stack.proximities[-1])
         raise ConfigError(f"depth_m: the PSF stack covers proximities {lo:g}..{hi:g} D, but the "
                           f"scene spans {float(prox.min()):g}..{float(prox.max()):g} D")
-    notes = []
     if len(ks) > MAX_LAYERS:
         raise ConfigError(f"layer_spacing: {spacing:.4g} D gives {len(ks)} layers (expected at most "
                           f"{MAX_LAYERS}); pass a larger layer_spacing or quality='draft'")
@@ -322,7 +321,9 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
         cover_all[b, :, y0:y1, x0:x1] = alpha + (1 - hide) * acc
     out = out[..., margin:margin + H, margin:margin + W]
     cover_all = cover_all[..., margin:margin + H, margin:margin + W]
-    # Coverage short of 1 (PSF crop, thin fill bands) would darken; normalise it away and report it.
+    # Accumulated coverage is 1 for opaque content; short of it (PSF crops, thin fill
+    # bands) would darken, above it (layers added on smooth surfaces) would brighten.
+    # Dividing by it removes both; its minimum is reported.
     min_cover = float(cover_all.min())
     out = out / cover_all.clamp_min(1e-6)
     composite_seconds = time.perf_counter() - t0
@@ -338,7 +339,7 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
                 for k in ks][::-1],
         psf_seconds=psf_seconds, psf_cached=cached, layer_seconds=layer_seconds,
         convolve_seconds=convolve_seconds, composite_seconds=composite_seconds,
-        total_seconds=time.perf_counter() - t_start, min_coverage=min_cover, notes=notes)
+        total_seconds=time.perf_counter() - t_start, min_coverage=min_cover)
     if min_cover < 0.98:
         report.notes.append(f"coverage fell to {min_cover:.3f} somewhere and was normalised")
     return RenderResult(out, report)
