@@ -18,7 +18,7 @@ from torch import Tensor
 from vrtorch.errors import OpticsError
 from vrtorch.optics.zernike import ansi_to_nm, num_terms
 
-__all__ = ["MAX_ORDER", "zernike_to_monomials", "MonomialGradient"]
+__all__ = ["MAX_ORDER", "zernike_to_monomials", "MonomialGradient", "monomial_basis"]
 
 MAX_ORDER = 10  # float64 gradients within ~1e-12 of the recursion up to here (test)
 
@@ -102,10 +102,22 @@ class MonomialGradient:
 
     def __call__(self, x: Tensor, y: Tensor) -> tuple[Tensor, Tensor]:
         x, y = torch.broadcast_tensors(x.to(torch.float64), y.to(torch.float64))
-        xp, yp = [torch.ones_like(x)], [torch.ones_like(y)]
-        for _ in range(self.order - 1):
-            xp.append(xp[-1] * x)
-            yp.append(yp[-1] * y)
-        basis = torch.stack([xp[a] * yp[b] for a, b in self.terms]).reshape(len(self.terms), -1)
-        out = self.matrix @ basis
-        return out[0].reshape(x.shape), out[1].reshape(x.shape)
+        gx, gy = self.from_basis(monomial_basis(x.reshape(-1), y.reshape(-1), self.order - 1))
+        return gx.reshape(x.shape), gy.reshape(x.shape)
+
+    def from_basis(self, basis: Tensor) -> Tensor:
+        """(2, N) gradient from ``monomial_basis`` values at N points, of this
+        or a higher degree (its leading rows are this degree's basis)."""
+        return self.matrix @ basis[:len(self.terms)]
+
+
+def monomial_basis(x: Tensor, y: Tensor, degree: int) -> Tensor:
+    """(P, N) float64 values of ``x^a y^b``, a + b <= ``degree``, at N points,
+    ordered by total degree: a lower degree's basis is the leading rows, so one
+    evaluation serves eyes of every order up to ``degree + 1``."""
+    x, y = x.to(torch.float64), y.to(torch.float64)
+    xp, yp = [torch.ones_like(x)], [torch.ones_like(y)]
+    for _ in range(max(degree, 0)):
+        xp.append(xp[-1] * x)
+        yp.append(yp[-1] * y)
+    return torch.stack([xp[a] * yp[b] for a, b in _monomials(max(degree, 0))])

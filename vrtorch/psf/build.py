@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -15,10 +16,10 @@ from vrtorch.optics.zernike import ansi_to_nm
 from vrtorch.psf.disk import disk_psfs, is_pure_defocus
 from vrtorch.psf.fourier import wave_psfs, wave_sampling
 from vrtorch.psf.memory import default_memory_limit, format_bytes, psf_stack_bytes
-from vrtorch.psf.rays import ray_extent_px, ray_extents_px, ray_psfs
+from vrtorch.psf.rays import ray_extent_px, ray_extents_px, ray_psfs, ray_psfs_many
 from vrtorch.psf.stack import ARCMIN_RAD, PSFStack
 
-__all__ = ["psf_stack", "as_wavefront", "slice_windows", "MAX_PSF_SIZE", "MAX_SEED", "PSFTooWideError"]
+__all__ = ["psf_stack", "psf_stacks", "as_wavefront", "slice_windows", "MAX_PSF_SIZE", "MAX_SEED", "PSFTooWideError"]
 
 MAX_PSF_SIZE = 2047  # pixels; beyond this a stack is a units mistake or needs a coarser pitch
 MAX_SEED = 2**63 - 1
@@ -166,6 +167,123 @@ def psf_stack(optics, proximities, pixel_arcmin: float, *, accommodation: float 
     >>> tuple(stack.psf.shape)
     (2, 1, 17, 17)
     """
+    job = _prepare(optics, proximities, pixel_arcmin, accommodation=accommodation, method=method,
+                   rays=rays, channels=channels, wavelengths_nm=wavelengths_nm, size=size, seed=seed,
+                   pupil_mm=pupil_mm, stiles_crawford=stiles_crawford, sampling=sampling,
+                   display=display, oversample=oversample, chromatic_aberration=chromatic_aberration,
+                   memory_limit_bytes=memory_limit_bytes)
+    if job.mode == "rays":
+        g = torch.Generator(device=job.wf.device).manual_seed(seed)
+        spectral, energy = ray_psfs(job.wf, job.defocus, job.size, job.pitch * 1e3, rays=job.per_group,
+                                    generator=g, stiles_crawford=stiles_crawford, sampling=sampling,
+                                    windows=job.own)
+        return _finish(job, spectral, energy)
+    return _finish(job, *_compute(job, oversample))
+
+
+def psf_stacks(optics, proximities, pixel_arcmin: float, **kwargs) -> list[PSFStack]:
+    """:func:`psf_stack` for many eyes or cameras in one call: stack ``e`` is
+    ``psf_stack(optics[e], proximities[e], pixel_arcmin, **kwargs)`` (to
+    rounding), with ``proximities`` one (D,) list for all or one list per eye.
+
+    Ray stacks share their work: every eye of a call draws the same rays
+    (the seed's), so the pupil is sampled once and the slopes of all eyes come
+    from one evaluation of the Zernike monomials and one matrix product
+    (``vrtorch.psf.rays.ray_psfs_many``); what is left per eye is its
+    histogram. Wave and closed-form stacks are computed one by one. Stacks of
+    different eyes have their own sizes (each holds its own support); a
+    common ``size`` in ``kwargs`` gives them one shape, ``(E, D, C, h, w)``
+    with ``torch.stack``.
+
+    >>> eyes = [Wavefront.from_zernike({(2, 0): c, (4, 0): 0.1}, pupil_mm=5.0) for c in (0.5, 1.0)]
+    >>> [tuple(s.psf.shape) for s in psf_stacks(eyes, [0.0], pixel_arcmin=1.0, rays=10_000, size=41)]
+    [(1, 1, 41, 41), (1, 1, 41, 41)]
+    """
+    optics = list(optics)
+    if not optics:
+        raise ArgumentError("optics: expected at least one Wavefront or ThinLens, got none")
+    per_eye = _per_eye_proximities(proximities, len(optics))
+    jobs = [_prepare(o, p, pixel_arcmin, **kwargs) for o, p in zip(optics, per_eye)]
+    out: list[PSFStack | None] = [None] * len(jobs)
+    groups: dict[tuple, list[int]] = {}
+    for e, job in enumerate(jobs):
+        if job.mode == "rays":
+            groups.setdefault((job.wf.dtype, str(job.wf.device)), []).append(e)
+        else:
+            out[e] = _finish(job, *_compute(job, kwargs.get("oversample")))
+    for members in groups.values():
+        for chunk in _ray_chunks(members, jobs):
+            first = jobs[chunk[0]]
+            g = torch.Generator(device=first.wf.device).manual_seed(kwargs.get("seed", 0))
+            results = ray_psfs_many([jobs[e].wf for e in chunk], [jobs[e].defocus for e in chunk],
+                                    [jobs[e].size for e in chunk], first.pitch * 1e3,
+                                    rays=first.per_group, generator=g,
+                                    stiles_crawford=kwargs.get("stiles_crawford", False),
+                                    sampling=kwargs.get("sampling", "stratified"),
+                                    windows=[jobs[e].own for e in chunk])
+            for e, (spectral, energy) in zip(chunk, results):
+                out[e] = _finish(jobs[e], spectral, energy)
+    return out
+
+
+RAY_BATCH_BYTES = 256 << 20  # slopes held at once by a batch of eyes (16 bytes a ray each)
+
+
+def _ray_chunks(members: list[int], jobs) -> list[list[int]]:
+    """Eyes in runs whose traced slopes fit ``RAY_BATCH_BYTES``."""
+    per_eye = 16 * jobs[members[0]].sampled
+    step = max(1, RAY_BATCH_BYTES // max(per_eye, 1))
+    return [members[i:i + step] for i in range(0, len(members), step)]
+
+
+def _per_eye_proximities(proximities, E: int) -> list:
+    """One proximity list per eye: the same (D,) for all, or E lists."""
+    if isinstance(proximities, torch.Tensor):
+        if proximities.ndim <= 1:
+            return [proximities] * E
+        rows = list(proximities)
+    else:
+        items = list(proximities)
+        if not items or not isinstance(items[0], (list, tuple, torch.Tensor)):
+            return [items] * E
+        rows = items
+    if len(rows) != E:
+        raise ArgumentError(f"proximities: expected one list for all eyes or one per eye ({E}), "
+                            f"got {len(rows)} lists")
+    return rows
+
+
+@dataclass(frozen=True)
+class _Job:
+    """One stack, checked and sized, before any PSF is computed."""
+
+    wf: Wavefront
+    prox: torch.Tensor
+    lam: torch.Tensor
+    weights: torch.Tensor  # (C, L)
+    defocus: torch.Tensor  # (D, L)
+    size: int
+    pitch: float  # rad
+    mode: str  # "rays", "disk" or "wave"
+    per_group: int
+    sampled: int
+    own: list
+    extents: list
+    accommodation: float
+    pixel_arcmin: float
+    channels: str
+    meta: dict
+
+
+def _prepare(optics, proximities, pixel_arcmin: float, *, accommodation: float = 0.0,
+             method: str = "rays", rays: int = DEFAULT_RAYS, channels: str = "mono",
+             wavelengths_nm=None, size: int | None = None, seed: int = 0,
+             pupil_mm: float | None = None, stiles_crawford: bool = False,
+             sampling: str = "stratified", display: str = DEFAULT_DISPLAY,
+             oversample: int | None = None, chromatic_aberration: bool | None = None,
+             memory_limit_bytes: int | None = None) -> _Job:
+    """Check a psf_stack call, size its slices and its memory (refusing what
+    does not fit), and say how it is computed."""
     wf = as_wavefront(optics, pupil_mm)
     dtype, device = wf.dtype, wf.device
     prox = torch.as_tensor(proximities, dtype=dtype, device=device).reshape(-1)
@@ -228,45 +346,58 @@ def psf_stack(optics, proximities, pixel_arcmin: float, *, accommodation: float 
             "coefficients_um": wf.coefficients.detach().tolist(), "stiles_crawford": stiles_crawford,
             "chromatic_aberration": bool(chromatic_aberration),
             "seed": seed, "display": display if channels == "rgb" else None, "support_px": support}
-    if method == "rays" and closed_form:
-        spectral, energy = disk_psfs(wf, defocus, size, pitch * 1e3, windows=own)
+    if closed_form:
         meta.update(rays=0, sampling="closed form: disk (as rays splat it)")
     elif method == "rays":
-        g = torch.Generator(device=device).manual_seed(seed)
-        spectral, energy = ray_psfs(wf, defocus, size, pitch * 1e3, rays=per_group,
-                                    generator=g, stiles_crawford=stiles_crawford, sampling=sampling,
-                                    windows=own)
         meta.update(rays=sampled, sampling=sampling)
-    else:
-        spectral = torch.zeros((D, L, size, size), dtype=dtype, device=device)
-        energy = torch.empty((D, L), dtype=dtype, device=device)
-        grids = []
-        for w in sorted(set(own)):  # one transform per window size
-            idx = [d for d in range(D) if own[d] == w]
-            grid = wave_sampling(wf.pupil_mm, float(lam.min()), pitch, w,
-                                 max(extents[d] for d in idx) * pitch, oversample)
-            psf_w, energy_w = wave_psfs(wf, defocus[idx].reshape(-1), lam.repeat(len(idx)), w, pitch,
-                                        grid, stiles_crawford=stiles_crawford)
-            o = (size - w) // 2
-            spectral[idx, :, o:o + w, o:o + w] = psf_w.reshape(len(idx), L, w, w)
-            energy[idx] = energy_w.reshape(len(idx), L)
-            grids.append(grid)
-            del psf_w
-        meta.update(oversample=grids[-1].oversample, pixel_margin=max(g.margin for g in grids),
+    mode = "disk" if closed_form else method
+    return _Job(wf, prox, lam, weights, defocus, size, pitch, mode, per_group if method == "rays" else 0,
+                sampled, own, extents, float(accommodation), float(pixel_arcmin), channels, meta)
+
+
+def _compute(job: _Job, oversample: int | None) -> tuple[torch.Tensor, torch.Tensor]:
+    """(spectral PSFs (D, L, size, size), window energy (D, L)) of a closed-form
+    or wave job (ray jobs are traced by the callers, alone or in batches)."""
+    wf, size, D, L = job.wf, job.size, *job.defocus.shape
+    if job.mode == "disk":
+        return disk_psfs(wf, job.defocus, size, job.pitch * 1e3, windows=job.own)
+    spectral = torch.zeros((D, L, size, size), dtype=wf.dtype, device=wf.device)
+    energy = torch.empty((D, L), dtype=wf.dtype, device=wf.device)
+    grids = []
+    for w in sorted(set(job.own)):  # one transform per window size
+        idx = [d for d in range(D) if job.own[d] == w]
+        grid = wave_sampling(wf.pupil_mm, float(job.lam.min()), job.pitch, w,
+                             max(job.extents[d] for d in idx) * job.pitch, oversample)
+        psf_w, energy_w = wave_psfs(wf, job.defocus[idx].reshape(-1), job.lam.repeat(len(idx)), w,
+                                    job.pitch, grid, stiles_crawford=job.meta["stiles_crawford"])
+        o = (size - w) // 2
+        spectral[idx, :, o:o + w, o:o + w] = psf_w.reshape(len(idx), L, w, w)
+        energy[idx] = energy_w.reshape(len(idx), L)
+        grids.append(grid)
+        del psf_w
+    job.meta.update(oversample=grids[-1].oversample, pixel_margin=max(g.margin for g in grids),
                     pupil_samples=max(g.pupil_samples for g in grids),
                     pixel_error=max(g.pixel_error for g in grids))
+    return spectral, energy
+
+
+def _finish(job: _Job, spectral: torch.Tensor, energy: torch.Tensor) -> PSFStack:
+    """The stack from spectral PSFs: channel weighting, each depth normalised
+    over its own window."""
+    weights, own, size = job.weights, job.own, job.size
+    D = job.defocus.shape[0]
+    meta = dict(job.meta)
     # Fraction of each depth's (spectrally weighted) energy inside the window.
     meta["window_energy"] = (energy @ weights.T).min(dim=1).values.tolist()
     meta["windows"] = own  # each depth's own odd width (zero outside it)
     c = size // 2
-    psf = torch.zeros((D, weights.shape[0], size, size), dtype=dtype, device=device)
+    psf = torch.zeros((D, weights.shape[0], size, size), dtype=job.wf.dtype, device=job.wf.device)
     for d in range(D):  # per depth, over its own window (see `own` above)
         r = own[d] // 2
         p = torch.einsum("cl,lhw->chw", weights, spectral[d, :, c - r:c + r + 1, c - r:c + r + 1])
         psf[d, :, c - r:c + r + 1, c - r:c + r + 1] = p / p.sum(dim=(-2, -1), keepdim=True)
-    del spectral
-    names = ("Y",) if channels == "mono" else ("R", "G", "B")
-    return PSFStack(psf, prox, float(pixel_arcmin), float(accommodation), names, meta)
+    names = ("Y",) if job.channels == "mono" else ("R", "G", "B")
+    return PSFStack(psf, job.prox, job.pixel_arcmin, job.accommodation, names, meta)
 
 
 def _round3(value: float, *, up: bool) -> float:

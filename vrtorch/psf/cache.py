@@ -31,7 +31,7 @@ import torch
 import torch.nn.functional as F
 
 from vrtorch.errors import ArgumentError, ImageIOError
-from vrtorch.psf.request import PSFRequest
+from vrtorch.psf.request import PSFRequest, build_requests
 from vrtorch.psf.stack import PSFStack
 
 __all__ = ["PSFCache", "default_cache_dir"]
@@ -84,24 +84,45 @@ class PSFCache:
     def get(self, request: PSFRequest) -> PSFStack:
         """The stack ``request.build()`` gives, computing only slices not held
         here or in the folder (all missing slices in one ``psf_stack`` call)."""
-        parts = request.slices()
-        keys = [p.key() for p in parts]
-        found: dict[int, PSFStack] = {}
-        for i, key in enumerate(keys):
-            hit = self._lookup(key, request)
-            if hit is not None:
-                found[i] = hit
-        missing = [i for i in range(len(parts)) if i not in found]
-        self.hits += len(found)
-        self.misses += len(missing)
-        if missing:
-            built = request.with_proximities([request.proximities[i] for i in missing]).build()
+        return self.get_many([request])[0]
+
+    def get_many(self, requests) -> list[PSFStack]:
+        """``[self.get(r) for r in requests]``, with the missing slices of all
+        requests computed together (``build_requests``: many eyes at one
+        setting share their ray sampling and slope evaluation)."""
+        return [stack for stack, _ in self.lookup_many(requests)]
+
+    def lookup_many(self, requests) -> list[tuple[PSFStack, int]]:
+        """What :meth:`get_many` gives, each stack with the number of its
+        slices that were found (in memory or in the folder) rather than computed."""
+        requests = list(requests)
+        found: list[dict[int, PSFStack]] = []
+        computed: list[int] = []
+        todo: list[tuple[int, list[int], list[str]]] = []
+        for n, request in enumerate(requests):
+            keys = [p.key() for p in request.slices()]
+            hits = {}
+            for i, key in enumerate(keys):
+                hit = self._lookup(key, request)
+                if hit is not None:
+                    hits[i] = hit
+            missing = [i for i in range(len(keys)) if i not in hits]
+            self.hits += len(hits)
+            self.misses += len(missing)
+            found.append(hits)
+            computed.append(len(missing))
+            if missing:
+                todo.append((n, missing, keys))
+        built = build_requests([requests[n].with_proximities([requests[n].proximities[i] for i in missing])
+                                for n, missing, _ in todo])
+        for (n, missing, keys), stack in zip(todo, built):
             for j, i in enumerate(missing):
-                part = _one_slice(built, j, keys[i])
-                found[i] = part
+                part = _one_slice(stack, j, keys[i])
+                found[n][i] = part
                 self._store(keys[i], part)
                 self._write(keys[i], part)
-        return _assemble([found[i] for i in range(len(parts))], request)
+        return [(_assemble([hits[i] for i in range(len(hits))], request), len(request.proximities) - n_new)
+                for hits, request, n_new in zip(found, requests, computed)]
 
     def clear(self) -> None:
         """Forget the slices held in memory (files in the folder stay)."""

@@ -15,10 +15,10 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from vrtorch.errors import OpticsError
-from vrtorch.optics.monomials import MAX_ORDER, MonomialGradient
+from vrtorch.optics.monomials import MAX_ORDER, MonomialGradient, monomial_basis
 from vrtorch.optics.wavefront import Wavefront
 
-__all__ = ["sample_pupil", "ray_psfs", "ray_extent_px", "ray_extents_px", "STILES_CRAWFORD_RHO"]
+__all__ = ["sample_pupil", "ray_psfs", "ray_psfs_many", "ray_extent_px", "ray_extents_px", "STILES_CRAWFORD_RHO"]
 
 STILES_CRAWFORD_RHO = 0.041  # mm^-2 at 550 nm (intensity 10^(-rho r^2))
 
@@ -132,34 +132,88 @@ def ray_psfs(wavefront: Wavefront, defocus: Tensor, size: int, pitch_mrad: float
         (in the wavefront's dtype), and (D, L) the fraction of ray weight inside
         the window.
     """
-    dtype, device = wavefront.dtype, wavefront.device
-    D, L = defocus.shape
-    centre = (size - 1) // 2
+    return ray_psfs_many([wavefront], [defocus], [size], pitch_mrad, rays=rays, generator=generator,
+                         stiles_crawford=stiles_crawford, sampling=sampling, windows=[windows],
+                         chunk_elements=chunk_elements)[0]
+
+
+def ray_psfs_many(wavefronts, defocus, sizes, pitch_mrad: float, *, rays: int,
+                  generator: torch.Generator, stiles_crawford: bool = False,
+                  sampling: str = "stratified", windows=None,
+                  chunk_elements: int = SCATTER_CHUNK) -> list[tuple[Tensor, Tensor]]:
+    """:func:`ray_psfs` for E eyes at once, each exactly what it gives alone
+    from the same generator state: one pupil sampling on the unit disk serves
+    every eye (scaled by its radius), and the slopes of all eyes up to
+    ``MAX_ORDER`` come from one evaluation of the monomials and one matrix
+    product; only the splat is per eye. ``defocus``, ``sizes`` and
+    ``windows``: one entry per eye (each eye its own depths); every eye has
+    the same number of wavelength groups, dtype and device."""
+    E = len(wavefronts)
+    windows = [None] * E if windows is None else list(windows)
+    dtype, device = wavefronts[0].dtype, wavefronts[0].device
+    L = defocus[0].shape[1]
     # Sampled in float64 whatever the dtype, so float32 and float64 stacks see the same rays.
-    samples = [sample_pupil(rays, wavefront.radius_mm, generator, sampling=sampling,
-                            dtype=torch.float64, device=device) for _ in range(L)]
+    samples = [sample_pupil(rays, 1.0, generator, sampling=sampling, dtype=torch.float64, device=device)
+               for _ in range(L)]
     n = samples[0][0].numel()
-    x = torch.cat([s[0] for s in samples]).to(dtype)
-    y = torch.cat([s[1] for s in samples]).to(dtype)
+    ux = torch.cat([s[0] for s in samples])
+    uy = torch.cat([s[1] for s in samples])
     del samples
-    N = x.numel()
-    a = torch.empty((2, N), dtype=dtype, device=device)
-    b = torch.empty((2, N), dtype=dtype, device=device)
-    # Offsets from the centre, traced once for every group (in chunks); the
-    # (integer) centre is added after the floor, so the bilinear fractions do
-    # not depend on the window size.
-    slopes = ray_slopes(wavefront)
-    for s0 in range(0, N, TRACE_CHUNK):
-        s1 = s0 + TRACE_CHUNK
-        a[:, s0:s1], b[:, s0:s1] = _ray_geometry(slopes, x[s0:s1], y[s0:s1], pitch_mrad)
+    N = ux.numel()
+    slopes = _unit_slopes(wavefronts, ux, uy)  # per eye (2, N) mrad, float64
     group = torch.arange(L, device=device).repeat_interleave(n)  # wavelength group of each ray
-    weight = 10 ** (-STILES_CRAWFORD_RHO * (x * x + y * y)) if stiles_crawford else None
-    del x, y
+    out = []
+    for e, wf in enumerate(wavefronts):
+        r = wf.radius_mm
+        # Columns grow with +x; rows grow downward, i.e. with -y.
+        a = (slopes[e] * torch.tensor([1.0, -1.0], dtype=torch.float64, device=device)[:, None]
+             / pitch_mrad).to(dtype)
+        b = (torch.stack([ux, -uy]) * (r / pitch_mrad)).to(dtype)
+        weight = 10 ** (-STILES_CRAWFORD_RHO * (r * r) * (ux * ux + uy * uy)).to(dtype) \
+            if stiles_crawford else None
+        out.append(_splat(a, b, group, weight, n, defocus[e].to(dtype=dtype, device=device), sizes[e],
+                          windows[e], chunk_elements))
+    return out
+
+
+def _unit_slopes(wavefronts, ux: Tensor, uy: Tensor) -> list[Tensor]:
+    """``grad W`` (2, N) mrad of each eye at unit-disk points scaled to its pupil.
+    Eyes up to ``MAX_ORDER`` share one monomial basis (evaluated ``TRACE_CHUNK``
+    points at a time: its temporaries grow with the order); higher orders use
+    the recursion."""
+    low = [e for e, wf in enumerate(wavefronts) if wf.max_order <= MAX_ORDER]
+    out: list = [None] * len(wavefronts)
+    for e, wf in enumerate(wavefronts):
+        if e not in low:
+            out[e] = torch.stack(wf.gradient(ux * wf.radius_mm, uy * wf.radius_mm)).to(torch.float64)
+    if low:
+        polys = {e: MonomialGradient(wavefronts[e].coefficients) for e in low}
+        degree = max(p.order for p in polys.values()) - 1
+        parts = {e: [] for e in low}
+        for s0 in range(0, ux.numel(), TRACE_CHUNK):
+            basis = monomial_basis(ux[s0:s0 + TRACE_CHUNK], uy[s0:s0 + TRACE_CHUNK], degree)
+            for e in low:
+                parts[e].append(polys[e].from_basis(basis) / wavefronts[e].radius_mm)
+        for e in low:
+            out[e] = torch.cat(parts[e], dim=1)
+    return out
+
+
+def _splat(a: Tensor, b: Tensor, group: Tensor, weight: Tensor | None, n: int, defocus: Tensor,
+           size: int, windows: list[int] | None, chunk_elements: int) -> tuple[Tensor, Tensor]:
+    """The histogram of rays ``pos = a - delta b`` (pixels from the centre) at
+    every (depth, wavelength group): bilinear, cut to each depth's window and
+    normalised there; ``(psf (D, L, size, size), window energy (D, L))``."""
+    dtype, device = a.dtype, a.device
+    D, L = defocus.shape
+    N = a.shape[1]
+    centre = (size - 1) // 2
     side = size + 1  # padded so the lower/left neighbour of column/row -1 is kept
     hist = torch.zeros(4, D * L * side * side, dtype=dtype, device=device)
-    defocus = defocus.to(dtype=dtype, device=device)
-    # Rays can leave the grid only if it is smaller than their extent; skip the mask otherwise.
-    masked = ray_extent_px(wavefront, defocus.reshape(-1), pitch_mrad) > centre - 1e-3
+    # Rays can leave the grid only if it is smaller than their extent (linear in
+    # defocus: the extreme depths bound it); skip the mask otherwise.
+    extent = max(float((a - d * b).abs().max()) for d in (float(defocus.min()), float(defocus.max())))
+    masked = extent > centre - 1e-3
     # Pixel indices are built in floating point (exact below 2^mantissa), one cast to int64.
     idx_dtype = dtype if D * L * side * side < 1 / torch.finfo(dtype).eps else torch.float64
     per_step = min(N, chunk_elements)
@@ -179,16 +233,19 @@ def ray_psfs(wavefront: Wavefront, defocus: Tensor, size: int, pitch_mrad: float
             depth = torch.arange(d0, d0 + d.shape[0], device=device, dtype=idx_dtype)[:, None]
             first = depth * L + slice_of_ray if L > 1 else depth  # slice index
             idx = (r0.to(idx_dtype) * side + c0.to(idx_dtype)).add_((first * side + 1) * side + 1)
-            # Bilinear weights for (r0, c0), (r0 + 1, c0), (r0, c0 + 1), (r0 + 1, c0 + 1).
+            # Bilinear weights for (r0, c0), (r0 + 1, c0), (r0, c0 + 1), (r0 + 1, c0 + 1),
+            # each added to its own histogram (no stacked copy of the four).
             both = fc * fr
-            w = torch.stack([1 - fc - fr + both, fr - both, fc - both, both]).reshape(4, -1)
+            scale = None
             if masked:
-                ok = ((c0 >= -1) & (c0 <= size - 1) & (r0 >= -1) & (r0 <= size - 1)).reshape(-1)
-                w = w * ok
-                idx = torch.where(ok.view_as(idx), idx, 0)
+                ok = ((c0 >= -1) & (c0 <= size - 1) & (r0 >= -1) & (r0 <= size - 1))
+                scale = ok.to(dtype)
+                idx = torch.where(ok, idx, 0)
             if weight is not None:
-                w = w * weight[rs].repeat(d.shape[0])
-            hist.index_add_(1, idx.reshape(-1).long(), w)
+                scale = weight[rs] if scale is None else scale * weight[rs]
+            idx = idx.reshape(-1).long()
+            for k, w in enumerate((1 - fc - fr + both, fr - both, fc - both, both)):
+                hist[k].index_add_(0, idx, (w if scale is None else w * scale).reshape(-1))
     h = hist.reshape(4, D * L, side, side)
     # Histogram index (r0 + 1, c0 + 1) holds the ray; its four bilinear targets
     # are (r0, c0), (r0 + 1, c0), (r0, c0 + 1), (r0 + 1, c0 + 1) in image pixels.

@@ -29,10 +29,10 @@ from vrtorch.errors import ArgumentError, check_choice
 from vrtorch.optics.camera import ThinLens
 from vrtorch.optics.chromatic import DEFAULT_DISPLAY
 from vrtorch.optics.wavefront import Wavefront
-from vrtorch.psf.build import DEFAULT_RAYS, as_wavefront, psf_stack, slice_windows
+from vrtorch.psf.build import DEFAULT_RAYS, as_wavefront, psf_stack, psf_stacks, slice_windows
 from vrtorch.psf.stack import PSFStack
 
-__all__ = ["PSFRequest"]
+__all__ = ["PSFRequest", "build_requests"]
 
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
 # Fields that describe the optics; every other field but crop_energy, dtype and
@@ -156,13 +156,15 @@ class PSFRequest:
         a live one with the same numbers (e.g. coefficients that carry
         gradients); it must describe the same eye."""
         if wavefront is None:
-            wavefront = self.wavefront()
-        elif (wavefront.pupil_mm, wavefront.wavelength_nm) != (self.pupil_mm, self.wavelength_nm):
+            return build_requests([self])[0]
+        if (wavefront.pupil_mm, wavefront.wavelength_nm) != (self.pupil_mm, self.wavelength_nm):
             raise ArgumentError("wavefront: expected the request's pupil and wavelength "
                                 f"({self.pupil_mm:g} mm, {self.wavelength_nm:g} nm), got "
                                 f"({wavefront.pupil_mm:g} mm, {wavefront.wavelength_nm:g} nm)")
-        stack = psf_stack(wavefront, list(self.proximities), self.pixel_arcmin,
-                          **self.stack_arguments())
+        return self._finish(psf_stack(wavefront, list(self.proximities), self.pixel_arcmin,
+                                      **self.stack_arguments()))
+
+    def _finish(self, stack: PSFStack) -> PSFStack:
         if self.crop_energy is not None:
             stack = stack.trim(self.crop_energy)
         return replace(stack, meta={**stack.meta, "request_key": self.key()})
@@ -205,3 +207,25 @@ class PSFRequest:
         text = json.dumps({"vrtorch": __version__, "request": data}, sort_keys=True,
                           separators=(",", ":"), allow_nan=False)
         return hashlib.sha256(text.encode()).hexdigest()
+
+
+def build_requests(requests) -> list[PSFStack]:
+    """``[r.build() for r in requests]``, computed together: requests that
+    differ only in their optics and proximities (many eyes at one setting)
+    go through one :func:`~vrtorch.psf.build.psf_stacks` call, which shares
+    the ray sampling and the slope evaluation among them."""
+    requests = list(requests)
+    out: list[PSFStack | None] = [None] * len(requests)
+    groups: dict[str, list[int]] = {}
+    for i, r in enumerate(requests):
+        setting = json.dumps({**r.stack_arguments(), "pixel_arcmin": r.pixel_arcmin,
+                              "dtype": r.dtype, "device": r.device}, sort_keys=True, default=str)
+        groups.setdefault(setting, []).append(i)
+    for members in groups.values():
+        first = requests[members[0]]
+        stacks = psf_stacks([requests[i].wavefront() for i in members],
+                            [list(requests[i].proximities) for i in members], first.pixel_arcmin,
+                            **first.stack_arguments())
+        for i, stack in zip(members, stacks):
+            out[i] = requests[i]._finish(stack)
+    return out

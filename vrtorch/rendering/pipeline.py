@@ -13,13 +13,15 @@ import time
 import torch
 from torch import Tensor
 
-from vrtorch.psf import PSFCache, PSFStack, as_wavefront
+from vrtorch.errors import ArgumentError
+from vrtorch.psf import PSFCache, PSFStack, as_wavefront, build_requests
 from vrtorch.rendering.execute import execute
+from vrtorch.rendering.inputs import check_inputs
 from vrtorch.rendering.plan import RenderPlan, plan_render, stack_kernels
 from vrtorch.rendering.report import RenderResult
 from vrtorch.rendering.settings import DEFAULT_MEMORY_BYTES
 
-__all__ = ["render", "render_plan", "plan_psfs"]
+__all__ = ["render", "render_plan", "plan_psfs", "plan_psfs_many"]
 
 
 def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodation: float = 0.0,
@@ -35,7 +37,10 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
         optics: ``Wavefront`` (an eye), ``ThinLens`` (a camera) or a prepared
             ``PSFStack`` whose proximities (equally spaced) are the layers
             (then ``pupil_mm``, ``layer_spacing``, ``method``, ``channels``
-            and ``generator`` must be left out: the stack fixes them).
+            and ``generator`` must be left out: the stack fixes them); or a
+            sequence of B of them, one per image: each image is planned
+            and rendered as it would be alone, and the PSFs of all its
+            eyes are built in one batched call (``build_requests``).
         fov_deg: horizontal field of view of the image, degrees.
         accommodation: diopters (>= 0) the eye focuses on top of its refraction.
         pupil_mm: render pupil (<= the measured one); default the measured one.
@@ -61,18 +66,44 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
     Returns:
         ``RenderResult`` with ``.image`` (B, C, H, W), dtype and device of the
         input (which is never modified), and ``.report`` (the executed plan,
-        with timings; ``print`` it).
+        with timings; ``print`` it), a list of one per image when ``optics``
+        is a sequence.
 
     Differentiable with respect to ``image`` and to the eye's coefficients
     (planning is not: its choices are discrete).
     """
     t_start = time.perf_counter()
-    plan = plan_render(image, depth_m, optics, fov_deg=fov_deg, accommodation=accommodation,
-                       pupil_mm=pupil_mm, layer_spacing=layer_spacing, method=method,
-                       channels=channels, quality=quality, assignment=assignment,
-                       generator=generator, memory_bytes=memory_bytes)
+    settings = dict(fov_deg=fov_deg, accommodation=accommodation, pupil_mm=pupil_mm,
+                    layer_spacing=layer_spacing, method=method, channels=channels, quality=quality,
+                    assignment=assignment, generator=generator, memory_bytes=memory_bytes)
+    if isinstance(optics, (list, tuple)):
+        return _render_each(image, depth_m, list(optics), settings, psf_cache, t_start)
+    plan = plan_render(image, depth_m, optics, **settings)
     return render_plan(plan, image, depth_m, optics, pupil_mm=pupil_mm, psf_cache=psf_cache,
                        t_start=t_start)
+
+
+def _render_each(image: Tensor, depth_m: Tensor, optics: list, settings: dict,
+                 psf_cache: PSFCache | None, t_start: float) -> RenderResult:
+    """One eye per image: each image planned and executed alone, the PSFs of
+    all of them built together."""
+    check_inputs(image, depth_m)
+    B = image.shape[0]
+    if len(optics) != B:
+        raise ArgumentError(f"optics: expected one optics per image ({B}), got {len(optics)}")
+    if B == 0:
+        return RenderResult(image.clone(), [])
+    plans = [plan_render(image[b:b + 1], depth_m[b:b + 1], optics[b], **settings) for b in range(B)]
+    t0 = time.perf_counter()
+    built = plan_psfs_many(plans, optics, settings["pupil_mm"], psf_cache)
+    psf_seconds = (time.perf_counter() - t0) / B
+    images, reports = [], []
+    for b, (plan, (psfs, from_cache)) in enumerate(zip(plans, built)):
+        result = execute(plan, image[b:b + 1], depth_m[b:b + 1], psfs)
+        _account(result.report, plan, psf_seconds, from_cache, t_start)
+        images.append(result.image)
+        reports.append(result.report)
+    return RenderResult(torch.cat(images), reports)
 
 
 def render_plan(plan: RenderPlan, image: Tensor, depth_m: Tensor, optics, *,
@@ -88,12 +119,16 @@ def render_plan(plan: RenderPlan, image: Tensor, depth_m: Tensor, optics, *,
     psfs, from_cache = plan_psfs(plan, optics, pupil_mm, psf_cache)
     psf_seconds = time.perf_counter() - t0
     result = execute(plan, image, depth_m, psfs)
-    report = result.report
+    _account(result.report, plan, psf_seconds, from_cache, t_start)
+    return result
+
+
+def _account(report, plan: RenderPlan, psf_seconds: float, from_cache: int, t_start: float) -> None:
+    """The PSF phase's share of an executed render's report."""
     report.psf_seconds = psf_seconds
     report.psf_slices = (from_cache, len(plan.layers) - from_cache) if plan.psf_request else (0, 0)
     report.psf_cached = bool(plan.layers) and from_cache == len(plan.layers)
     report.total_seconds = time.perf_counter() - t_start
-    return result
 
 
 def plan_psfs(plan: RenderPlan, optics, pupil_mm: float | None = None,
@@ -105,16 +140,33 @@ def plan_psfs(plan: RenderPlan, optics, pupil_mm: float | None = None,
     plan's request is built, from the cache where one is given, or from the
     live optics when the coefficients require grad (no cache then).
     """
-    if not plan.layers:
-        return {}, 0
-    if isinstance(optics, PSFStack):
-        return stack_kernels(plan, optics), 0
-    request = plan.psf_request
-    wf = as_wavefront(optics, pupil_mm)
-    if torch.is_grad_enabled() and wf.coefficients.requires_grad:
-        return request.build(wf.to(dtype=getattr(torch, plan.dtype), device=plan.device)), 0
+    return plan_psfs_many([plan], [optics], pupil_mm, psf_cache)[0]
+
+
+def plan_psfs_many(plans, optics, pupil_mm: float | None = None,
+                   psf_cache: PSFCache | None = None) -> list:
+    """:func:`plan_psfs` for several plans, each with its own optics: the
+    requests to build (or take from ``psf_cache``) go together, so many eyes
+    share their ray sampling and slope evaluation."""
+    out: list = [None] * len(plans)
+    pending = []
+    for i, (plan, o) in enumerate(zip(plans, optics)):
+        if not plan.layers:
+            out[i] = ({}, 0)
+        elif isinstance(o, PSFStack):
+            out[i] = (stack_kernels(plan, o), 0)
+        else:
+            wf = as_wavefront(o, pupil_mm)
+            if torch.is_grad_enabled() and wf.coefficients.requires_grad:
+                live = wf.to(dtype=getattr(torch, plan.dtype), device=plan.device)
+                out[i] = (plan.psf_request.build(live), 0)
+            else:
+                pending.append(i)
+    requests = [plans[i].psf_request for i in pending]
     if psf_cache is None:
-        return request.build(), 0
-    hits = psf_cache.hits
-    stack = psf_cache.get(request)
-    return stack, psf_cache.hits - hits
+        for i, stack in zip(pending, build_requests(requests)):
+            out[i] = (stack, 0)
+    elif pending:
+        for i, found in zip(pending, psf_cache.lookup_many(requests)):
+            out[i] = found
+    return out

@@ -1,0 +1,85 @@
+"""Many eyes in one call: psf_stacks, build_requests and PSFCache.get_many give
+what one call per eye gives, bit for bit."""
+import pytest
+import torch
+
+from vrtorch import ArgumentError, PSFCache, PSFRequest, ThinLens, Wavefront, psf_stack, random_eye
+from vrtorch.psf import build_requests, psf_stacks
+from vrtorch.psf.rays import ray_psfs, ray_psfs_many
+
+
+def _eyes(dtype=torch.float64):
+    eyes = [random_eye(torch.Generator().manual_seed(k), pupil_mm=p, dtype=dtype)
+            for k, p in enumerate((6.0, 4.5, 3.0))]
+    high = Wavefront.from_zernike({(2, 0): 0.5, (12, 0): 0.02}, pupil_mm=5.0)  # order 12 > MAX_ORDER
+    return eyes + [high.to(dtype=dtype)]
+
+
+@pytest.mark.parametrize("channels", ["mono", "rgb"])
+@pytest.mark.parametrize("stiles_crawford", [False, True])
+def test_psf_stacks_equal_one_call_per_eye(channels, stiles_crawford):
+    eyes = _eyes()
+    kw = dict(rays=20_000, channels=channels, stiles_crawford=stiles_crawford, seed=5)
+    many = psf_stacks(eyes, [0.0, 0.4, 1.5], 1.0, **kw)
+    for eye, got in zip(eyes, many):
+        want = psf_stack(eye, [0.0, 0.4, 1.5], 1.0, **kw)
+        assert torch.equal(got.psf, want.psf)
+        assert got.meta == want.meta
+        assert torch.equal(got.proximities, want.proximities)
+
+
+def test_psf_stacks_float32_and_own_proximities_per_eye():
+    eyes = _eyes(torch.float32)
+    prox = [[0.0], [0.5, 1.0], [2.0], [0.1, 0.2, 0.3]]
+    many = psf_stacks(eyes, prox, 2.0, rays=10_000)
+    for eye, p, got in zip(eyes, prox, many):
+        assert got.psf.dtype == torch.float32 and len(got) == len(p)
+        assert torch.equal(got.psf, psf_stack(eye, p, 2.0, rays=10_000).psf)
+
+
+def test_psf_stacks_mix_closed_form_wave_and_rays():
+    """A camera (a disk, in closed form) and eyes share one call; wave stacks too."""
+    optics = [ThinLens(50.0, 2.0, focus_m=2.0), *_eyes()[:2]]
+    for method in ("rays", "wave"):
+        many = psf_stacks(optics, [0.2, 0.6], 1.0, rays=10_000, method=method)
+        for o, got in zip(optics, many):
+            assert torch.equal(got.psf, psf_stack(o, [0.2, 0.6], 1.0, rays=10_000, method=method).psf)
+
+
+def test_ray_psfs_many_traces_one_sampling_for_all_eyes():
+    """The batch draws the rays once: the generator ends where one eye's call ends."""
+    eyes = _eyes()[:3]
+    defocus = torch.tensor([[0.0], [1.0]], dtype=torch.float64)
+    g1, g2 = torch.Generator().manual_seed(3), torch.Generator().manual_seed(3)
+    ray_psfs(eyes[0], defocus, 41, 0.29, rays=4096, generator=g1)
+    out = ray_psfs_many(eyes, [defocus] * 3, [41] * 3, 0.29, rays=4096, generator=g2)
+    assert torch.equal(torch.rand(4, generator=g1), torch.rand(4, generator=g2))
+    for psf, energy in out:
+        assert torch.allclose(psf.sum(dim=(-2, -1)), torch.ones(2, 1, dtype=torch.float64))
+        assert bool((energy <= 1).all())
+
+
+def test_psf_stacks_bad_input():
+    with pytest.raises(ArgumentError, match="at least one"):
+        psf_stacks([], [0.0], 1.0)
+    with pytest.raises(ArgumentError, match=r"one per eye \(2\), got 3"):
+        psf_stacks(_eyes()[:2], [[0.0], [1.0], [2.0]], 1.0)
+
+
+def test_build_requests_and_cache_get_many_equal_single_builds():
+    eyes = _eyes()
+    requests = [PSFRequest.of(e, [0.0, 1.0], 1.0, rays=10_000, crop_energy=0.999) for e in eyes]
+    requests.append(PSFRequest.of(eyes[0], [0.5], 1.0, rays=4_000, channels="rgb"))  # another setting
+    built = build_requests(requests)
+    for r, got in zip(requests, built):
+        want = r.build()
+        assert torch.equal(got.psf, want.psf) and got.meta == want.meta
+    cache = PSFCache()
+    cache.get(requests[0].with_proximities([1.0]))  # one slice held already
+    found = cache.lookup_many(requests)
+    assert [n for _, n in found] == [1, 0, 0, 0, 0]
+    assert (cache.hits, cache.misses) == (1, 1 + 1 + 6 + 1)  # the first get, then 1 + 2 x 3 + 1
+    for (got, _), want in zip(found, built):
+        assert torch.equal(got.psf, want.psf)
+    again = cache.get_many(requests)
+    assert cache.misses == 9 and all(torch.equal(a.psf, b.psf) for a, b in zip(again, built))

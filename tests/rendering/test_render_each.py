@@ -1,0 +1,60 @@
+"""render with one eye per image: each image as it renders alone."""
+import math
+
+import pytest
+import torch
+
+from vrtorch import ArgumentError, PSFCache, ThinLens, Wavefront, psf_stack, random_eye, render
+
+
+def _scene(B=3, H=40, W=48, dtype=torch.float64):
+    g = torch.Generator().manual_seed(0)
+    image = torch.rand(B, 3, H, W, generator=g, dtype=dtype)
+    depth = torch.full((B, 1, H, W), 2.0, dtype=dtype)
+    depth[:, :, :, W // 2:] = 0.4  # a depth jump: occlusion work
+    depth[1] = math.inf
+    return image, depth
+
+
+def _optics(dtype=torch.float64):
+    return [random_eye(torch.Generator().manual_seed(1), pupil_mm=5.0, dtype=dtype),
+            Wavefront.from_refraction(-1.0, pupil_mm=3.0).to(dtype=dtype),
+            ThinLens(50.0, 2.8, focus_m=1.0)]
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_one_eye_per_image_equals_rendering_each_alone(dtype):
+    image, depth = _scene(dtype=dtype)
+    before = image.clone()
+    optics = _optics(dtype)
+    kw = dict(fov_deg=6.0, quality="draft", accommodation=0.5)
+    got = render(image, depth, optics, **kw)
+    assert torch.equal(image, before)
+    assert isinstance(got.report, list) and len(got.report) == 3
+    for b, o in enumerate(optics):
+        alone = render(image[b:b + 1], depth[b:b + 1], o, **kw)
+        assert torch.equal(got.image[b:b + 1], alone.image)
+        assert str(got.report[b].plan) == str(alone.report.plan)
+
+
+def test_one_eye_per_image_through_a_cache_and_with_prepared_stacks():
+    image, depth = _scene()
+    optics = _optics()
+    kw = dict(fov_deg=6.0, quality="draft")
+    cache = PSFCache()
+    first = render(image, depth, optics, psf_cache=cache, **kw)
+    second = render(image, depth, optics, psf_cache=cache, **kw)
+    assert torch.equal(first.image, second.image)
+    assert all(r.psf_cached for r in second.report) and not any(r.psf_cached for r in first.report)
+    # Prepared stacks, one per image, mixed with an eye.
+    pitch = first.report[0].plan.pixel_arcmin
+    stack = psf_stack(optics[1], [0.0, 0.5, 1.0, 1.5, 2.0, 2.5], pitch, rays=20_000)
+    mixed = render(image[:2], depth[:2], [optics[0], stack], fov_deg=6.0, quality="draft")
+    assert torch.equal(mixed.image[1:], render(image[1:2], depth[1:2], stack, fov_deg=6.0,
+                                               quality="draft").image)
+
+
+def test_one_eye_per_image_needs_one_optics_per_image():
+    image, depth = _scene()
+    with pytest.raises(ArgumentError, match=r"one optics per image \(3\), got 2"):
+        render(image, depth, _optics()[:2], fov_deg=6.0)
