@@ -20,7 +20,7 @@ from vrtorch.optics.camera import ThinLens
 from vrtorch.optics.chromatic import channel_weights, focus_wavelength_nm, lca_diopters
 from vrtorch.optics.population import random_eye, thibos_mean_eye
 from vrtorch.optics.wavefront import Refraction, Wavefront
-from vrtorch.psf import PSFCache, PSFRequest, PSFStack, as_wavefront, psf_stack
+from vrtorch.psf import PSFCache, PSFRequest, PSFStack, as_wavefront, psf_stack, psf_stacks
 from vrtorch.optics.zernike import (
     ansi_to_nm,
     nm_to_ansi,
@@ -77,6 +77,7 @@ __all__ = [
     "patient_names",
     "plan_render",
     "psf_stack",
+    "psf_stacks",
     "random_eye",
     "render",
     "render_planes_reference",

@@ -87,3 +87,23 @@ def test_bad_inputs_are_refused(tmp_path, images):
         AberrationDataset(images, psf_size=64)
     with pytest.raises(IndexError):
         AberrationDataset(images)[2]
+
+
+@pytest.mark.parametrize("channels", ["mono", "rgb"])
+def test_a_plane_is_blurred_by_exactly_the_returned_psf(images, channels):
+    """A crop on a plane is one convolution with the PSF at the plane's own
+    proximity (reflected borders): checked with a direct convolution."""
+    ds = AberrationDataset(images, length=3, crop=40, channels=channels, pixel_arcmin=1.0,
+                           return_psf=True, psf_size=81, quality="draft")
+    for item in ds.__getitems__([0, 1, 2]):
+        psf = item["psf"].double()  # (C or 1, 81, 81), centred; zero beyond the kernel
+        assert torch.allclose(psf.sum(dim=(-2, -1)), torch.ones(psf.shape[0], dtype=torch.float64))
+        nz = torch.nonzero(psf.sum(0))
+        r = int((nz - 40).abs().max())  # the kernel's radius
+        kernel = psf[:, 40 - r:40 + r + 1, 40 - r:40 + r + 1]
+        sharp = item["sharp"].double()[None]
+        padded = torch.nn.functional.pad(sharp, (r,) * 4, mode="reflect")
+        C = sharp.shape[1]
+        weight = kernel.flip(-1, -2).expand(C, -1, -1)[:, None]  # convolution, not correlation
+        want = torch.nn.functional.conv2d(padded, weight, groups=C)[0]
+        assert torch.allclose(item["aberrated"].double(), want, atol=1e-5), float((item["aberrated"] - want).abs().max())

@@ -58,3 +58,17 @@ def test_one_eye_per_image_needs_one_optics_per_image():
     image, depth = _scene()
     with pytest.raises(ArgumentError, match=r"one optics per image \(3\), got 2"):
         render(image, depth, _optics()[:2], fov_deg=6.0)
+
+
+def test_one_eye_per_image_with_its_own_focus_and_one_ray_seed():
+    image, depth = _scene()
+    optics = _optics()[:2]
+    g = torch.Generator().manual_seed(4)
+    got = render(image[:2], depth[:2], optics, fov_deg=6.0, quality="draft", accommodation=[0.0, 1.5],
+                 generator=g)
+    seeds = {r.plan.psf_request.seed for r in got.report}
+    assert len(seeds) == 1 and seeds != {0}
+    for b, acc in enumerate((0.0, 1.5)):
+        assert got.report[b].plan.accommodation == acc
+    with pytest.raises(ArgumentError, match="one per image"):
+        render(image[:2], depth[:2], optics, fov_deg=6.0, accommodation=[0.0])

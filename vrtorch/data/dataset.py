@@ -129,31 +129,73 @@ class AberrationDataset(Dataset):
             raise IndexError(f"index {index!r} out of range 0..{self.length - 1}")
         return self.item(i)
 
+    def __getitems__(self, indices) -> list[dict]:
+        """Items ``indices`` rendered together (what a DataLoader with a batch
+        size asks for): the eyes' PSFs are built in one batched call and the
+        crops rendered in one ``render``; each item equals ``self[i]``."""
+        for index in indices:
+            i = as_integer(index)
+            if i is None or not 0 <= i < self.length:
+                raise IndexError(f"index {index!r} out of range 0..{self.length - 1}")
+        return self.items([int(i) for i in indices])
+
     def item(self, index: int) -> dict:
         """Item ``index``, any integer >= 0 (beyond ``length`` the images cycle
         and the eyes go on): what ``AberrationStream`` yields."""
-        from vrtorch.rendering import render
+        return self.items([index])[0]
 
-        sample = self.eye(index)
-        g = torch.Generator().manual_seed(sample.seed)
-        pixels = self._image(index)
-        H, W = pixels.shape[-2:]
-        y = int(torch.randint(H - self.crop + 1, (), generator=g))
-        x = int(torch.randint(W - self.crop + 1, (), generator=g))
-        sharp = pixels[..., y:y + self.crop, x:x + self.crop].contiguous()
-        z = math.inf if sample.proximity == 0 else 1 / sample.proximity
-        depth = torch.full((1, self.crop, self.crop), z, dtype=sharp.dtype)
-        result = render(sharp[None], depth[None], sample.wavefront, fov_deg=self.fov_deg,
-                        accommodation=sample.accommodation, psf_cache=self.cache,
-                        **self.render_kw)
-        item = {"sharp": sharp, "aberrated": result.image[0], "depth": depth,
-                "coefficients": sample.wavefront.coefficients, "pupil_mm": sample.wavefront.pupil_mm,
-                "accommodation": sample.accommodation, "proximity": sample.proximity,
-                "index": index, "seed": sample.seed}
-        if self.return_psf:  # the render's PSF settings, at the plane itself (not its layers)
-            request = result.report.plan.psf_request.with_proximities([sample.proximity])
-            item["psf"] = _fit(self.cache.get(request).psf[0], self.psf_size)
-        return item
+    def items(self, indices) -> list[dict]:
+        """Items ``indices`` (integers >= 0), rendered together.
+
+        A crop on a plane is blurred by the PSF at the plane's own proximity
+        (one slice, not two neighbouring layers): ``render`` with that slice
+        as a prepared stack, one per item, built in one batched call through
+        the dataset's PSF cache."""
+        from vrtorch.psf.request import PSFRequest
+        from vrtorch.rendering import render
+        from vrtorch.rendering.inputs import proximity_map
+        from vrtorch.rendering.plan import psf_settings
+        from vrtorch.rendering.settings import QUALITY
+
+        samples = [self.eye(i) for i in indices]
+        crops, depths = [], []
+        for index, sample in zip(indices, samples):
+            g = torch.Generator().manual_seed(sample.seed)
+            pixels = self._image(index)
+            H, W = pixels.shape[-2:]
+            y = int(torch.randint(H - self.crop + 1, (), generator=g))
+            x = int(torch.randint(W - self.crop + 1, (), generator=g))
+            crops.append(pixels[..., y:y + self.crop, x:x + self.crop].contiguous())
+            z = math.inf if sample.proximity == 0 else 1 / sample.proximity
+            depths.append(torch.full((1, self.crop, self.crop), z, dtype=crops[-1].dtype))
+        shapes = {(c.shape[0], c.dtype) for c in crops}
+        if len(shapes) > 1:
+            raise ShapeError("images (rendered together)", "one channel count and dtype",
+                             sorted(str(s) for s in shapes))
+        C, dtype = shapes.pop()
+        # Each PSF at the proximity the renderer reads off the plane's depth (1 / (1 / P)
+        # can differ from P in the last bit), so the plane lies exactly on its slice.
+        planes = [float(proximity_map(d[:, :1, :1])) for d in depths]
+        kw = {k: v for k, v in self.render_kw.items() if k != "quality"}
+        requests = [PSFRequest.of(s.wavefront, [p], self.pixel_arcmin,
+                                  accommodation=s.accommodation, dtype=dtype,
+                                  **psf_settings(s.wavefront, C, quality=self.render_kw["quality"], **kw))
+                    for s, p in zip(samples, planes)]
+        stacks = self.cache.get_many(requests)
+        result = render(torch.stack(crops), torch.stack(depths), stacks, fov_deg=self.fov_deg,
+                        accommodation=[s.accommodation for s in samples],
+                        quality=self.render_kw["quality"])
+        crop_energy = QUALITY[self.render_kw["quality"]].crop_energy
+        out = []
+        for b, (index, sample) in enumerate(zip(indices, samples)):
+            item = {"sharp": crops[b], "aberrated": result.image[b], "depth": depths[b],
+                    "coefficients": sample.wavefront.coefficients, "pupil_mm": sample.wavefront.pupil_mm,
+                    "accommodation": sample.accommodation, "proximity": sample.proximity,
+                    "index": index, "seed": sample.seed}
+            if self.return_psf:  # the kernel the render applied
+                item["psf"] = _fit(stacks[b].trim(crop_energy).kernel(0), self.psf_size)
+            out.append(item)
+        return out
 
 
 class AberrationStream(IterableDataset):

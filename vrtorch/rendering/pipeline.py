@@ -42,7 +42,8 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
             and rendered as it would be alone, and the PSFs of all its
             eyes are built in one batched call (``build_requests``).
         fov_deg: horizontal field of view of the image, degrees.
-        accommodation: diopters (>= 0) the eye focuses on top of its refraction.
+        accommodation: diopters (>= 0) the eye focuses on top of its refraction
+            (with one optics per image, also one number per image).
         pupil_mm: render pupil (<= the measured one); default the measured one.
         layer_spacing: diopters between layers; default the spacing at which
             the blur-diameter step is 2 pixels (quality "default"), widened so
@@ -93,7 +94,18 @@ def _render_each(image: Tensor, depth_m: Tensor, optics: list, settings: dict,
         raise ArgumentError(f"optics: expected one optics per image ({B}), got {len(optics)}")
     if B == 0:
         return RenderResult(image.clone(), [])
-    plans = [plan_render(image[b:b + 1], depth_m[b:b + 1], optics[b], **settings) for b in range(B)]
+    focus = settings.pop("accommodation")
+    focus = list(focus) if isinstance(focus, (list, tuple)) else [focus] * B
+    if len(focus) != B:
+        raise ArgumentError(f"accommodation: expected one number for all images or one per image "
+                            f"({B}), got {len(focus)}")
+    generator = settings.pop("generator")
+    # One ray seed for the batch, as a render through one optics draws.
+    draw = None if generator is None else int(torch.randint(2 ** 62, (1,), generator=generator))
+    plans = [plan_render(image[b:b + 1], depth_m[b:b + 1], optics[b], accommodation=focus[b],
+                         generator=None if draw is None else torch.Generator().manual_seed(draw),
+                         **settings)
+             for b in range(B)]
     t0 = time.perf_counter()
     built = plan_psfs_many(plans, optics, settings["pupil_mm"], psf_cache)
     psf_seconds = (time.perf_counter() - t0) / B

@@ -31,7 +31,7 @@ from vrtorch.rendering.inputs import check_inputs, check_settings, pixel_arcmin_
 from vrtorch.rendering.layers import layer_census, layer_coordinate
 from vrtorch.rendering.settings import DEFAULT_MEMORY_BYTES, JUMP_BLUR_PX, MAX_LAYERS, QUALITY
 
-__all__ = ["LayerPlan", "JobPlan", "RenderPlan", "plan_render", "has_depth_jumps", "check_stack",
+__all__ = ["LayerPlan", "JobPlan", "RenderPlan", "plan_render", "psf_settings", "has_depth_jumps", "check_stack",
            "stack_kernels", "request_kernels"]
 
 Box = tuple[int, int, int, int]  # (y0, y1, x0, x1), end exclusive
@@ -323,9 +323,9 @@ def plan_render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float,
         wf = as_wavefront(optics, pupil_mm)
         pupil = wf.pupil_mm
         is_eye = not isinstance(optics, ThinLens)
-        method = method or "rays"
-        if channels is None:
-            channels = default_channels(C, chromatic_aberration=is_eye)
+        psf = psf_settings(optics, C, quality=quality, method=method, channels=channels,
+                           generator=generator)
+        channels = psf["channels"]
         psf_channels = 1 if channels == "mono" else 3
         if layer_spacing is not None:
             check_range("layer_spacing", layer_spacing, 1e-4, 10.0, "D", error=ArgumentError)
@@ -337,7 +337,6 @@ def plan_render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float,
         # content then falls exactly on a layer.
         far_point = -wf.refraction().M - (wf.chromatic_shift(channels) if is_eye else 0.0)
         anchor = accommodation + far_point
-        seed = 0 if generator is None else int(torch.randint(2 ** 31 - 1, (1,), generator=generator))
     if psf_channels not in (1, C):
         raise ArgumentError(f"image: expected 1 or {psf_channels} channels to match the "
                             f"{psf_channels}-channel PSFs, got {C}")
@@ -361,10 +360,9 @@ def plan_render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float,
     else:
         # Layer k's PSF depends on k * spacing only (its defocus from the far
         # point), so the request is the same for every accommodation.
-        request = PSFRequest.of(wf, [far_point + k * spacing for k in ks], pixel_arcmin,
-                                chromatic_aberration=is_eye, method=method, channels=channels,
-                                rays=settings.rays, seed=seed, crop_energy=settings.crop_energy,
-                                dtype=image.dtype, device=image.device)
+        request = PSFRequest.of(wf, [far_point + k * spacing for k in ks], pixel_arcmin, **psf,
+                                crop_energy=settings.crop_energy, dtype=image.dtype,
+                                device=image.device)
         try:
             sizes = request.windows()
         except PSFTooWideError as e:  # the caller gave a field of view, not a pitch
@@ -389,6 +387,20 @@ def plan_render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float,
         return plan.with_kernels(stack_kernels(plan, stack))
     return replace(plan, layers=tuple(
         replace(layer, path=conv_path(layer.psf_size, False, plan.lowres_radius)) for layer in layers))
+
+
+def psf_settings(optics, image_channels: int, *, quality: str = "default", method: str | None = None,
+                 channels: str | None = None, generator: torch.Generator | None = None) -> dict:
+    """The ``PSFRequest.of`` settings a render of an ``image_channels``-channel
+    image through ``optics`` asks for (arguments as :func:`vrtorch.render`):
+    method, channels (RGB for an eye's chromatic aberration on a colour
+    image), the quality's rays, the seed drawn from ``generator``, and whether
+    the optics have the eye's chromatic aberration. The crop is the caller's."""
+    is_eye = not isinstance(optics, ThinLens)
+    seed = 0 if generator is None else int(torch.randint(2 ** 31 - 1, (1,), generator=generator))
+    return dict(method=method or "rays",
+                channels=channels or default_channels(image_channels, chromatic_aberration=is_eye),
+                rays=QUALITY[quality].rays, seed=seed, chromatic_aberration=is_eye)
 
 
 def stack_kernels(plan: RenderPlan, stack: PSFStack) -> dict[int, Tensor]:
