@@ -56,7 +56,7 @@ def test_ray_psfs_many_traces_one_sampling_for_all_eyes():
     assert torch.equal(torch.rand(4, generator=g1), torch.rand(4, generator=g2))
     for psf, energy in out:
         assert torch.allclose(psf.sum(dim=(-2, -1)), torch.ones(2, 1, dtype=torch.float64))
-        assert bool((energy <= 1).all())
+        assert bool((energy <= 1 + 1e-12).all())  # a fraction of the rays (to rounding)
 
 
 def test_psf_stacks_bad_input():

@@ -18,7 +18,7 @@ from torch import Tensor
 from vrtorch.errors import OpticsError
 from vrtorch.optics.zernike import ansi_to_nm, num_terms
 
-__all__ = ["MAX_ORDER", "zernike_to_monomials", "MonomialGradient", "monomial_basis"]
+__all__ = ["MAX_ORDER", "zernike_to_monomials", "MonomialGradient", "powers"]
 
 MAX_ORDER = 10  # float64 gradients within ~1e-12 of the recursion up to here (test)
 
@@ -92,32 +92,42 @@ class MonomialGradient:
             for axis, (power, key) in enumerate(((a, (a - 1, b)), (b, (a, b - 1)))):
                 if power:
                     parts[axis].append((row[key], i, power))
-        self.matrix = torch.zeros(2, len(self.terms), dtype=torch.float64, device=c.device)
+        matrix = torch.zeros(2, len(self.terms), dtype=torch.float64, device=c.device)
         for axis, entries in enumerate(parts):
             if entries:
-                rows, cols, powers = (list(t) for t in zip(*entries))
-                self.matrix = self.matrix.index_put(
+                rows, cols, exponents = (list(t) for t in zip(*entries))
+                matrix = matrix.index_put(
                     (torch.full((len(rows),), axis, device=c.device), torch.tensor(rows, device=c.device)),
-                    mono[cols] * torch.tensor(powers, dtype=torch.float64, device=c.device), accumulate=True)
+                    mono[cols] * torch.tensor(exponents, dtype=torch.float64, device=c.device),
+                    accumulate=True)
+        # The same coefficients on a grid: grid[axis, a, b] multiplies x^a y^b.
+        d = max(N - 1, 0)
+        a_idx = torch.tensor([a for a, _ in self.terms], device=c.device)
+        b_idx = torch.tensor([b for _, b in self.terms], device=c.device)
+        self.grid = torch.zeros(2, d + 1, d + 1, dtype=torch.float64, device=c.device).index_put(
+            (torch.arange(2, device=c.device)[:, None], a_idx[None, :], b_idx[None, :]), matrix)
 
     def __call__(self, x: Tensor, y: Tensor) -> tuple[Tensor, Tensor]:
         x, y = torch.broadcast_tensors(x.to(torch.float64), y.to(torch.float64))
-        gx, gy = self.from_basis(monomial_basis(x.reshape(-1), y.reshape(-1), self.order - 1))
+        gx, gy = self.from_powers(powers(x.reshape(-1), y.reshape(-1), self.order - 1))
         return gx.reshape(x.shape), gy.reshape(x.shape)
 
-    def from_basis(self, basis: Tensor) -> Tensor:
-        """(2, N) gradient from ``monomial_basis`` values at N points, of this
-        or a higher degree (its leading rows are this degree's basis)."""
-        return self.matrix @ basis[:len(self.terms)]
+    def from_powers(self, table: tuple[Tensor, Tensor]) -> Tensor:
+        """(2, N) gradient from ``powers`` at N points, of this or a higher
+        degree: ``sum_a x^a (sum_b grid[a, b] y^b)``, two passes over
+        (degree + 1) x N numbers instead of one per monomial."""
+        xp, yp = table
+        d = self.grid.shape[-1]
+        return ((self.grid @ yp[:d]) * xp[:d]).sum(1)
 
 
-def monomial_basis(x: Tensor, y: Tensor, degree: int) -> Tensor:
-    """(P, N) float64 values of ``x^a y^b``, a + b <= ``degree``, at N points,
-    ordered by total degree: a lower degree's basis is the leading rows, so one
-    evaluation serves eyes of every order up to ``degree + 1``."""
+def powers(x: Tensor, y: Tensor, degree: int) -> tuple[Tensor, Tensor]:
+    """``(x^0..x^degree, y^0..y^degree)``, each (degree + 1, N) float64, at N
+    points: what ``MonomialGradient.from_powers`` evaluates, shared by eyes of
+    every order up to ``degree + 1``."""
     x, y = x.to(torch.float64), y.to(torch.float64)
     xp, yp = [torch.ones_like(x)], [torch.ones_like(y)]
     for _ in range(max(degree, 0)):
         xp.append(xp[-1] * x)
         yp.append(yp[-1] * y)
-    return torch.stack([xp[a] * yp[b] for a, b in _monomials(max(degree, 0))])
+    return torch.stack(xp), torch.stack(yp)

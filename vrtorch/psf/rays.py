@@ -15,7 +15,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from vrtorch.errors import OpticsError
-from vrtorch.optics.monomials import MAX_ORDER, MonomialGradient, monomial_basis
+from vrtorch.optics.monomials import MAX_ORDER, MonomialGradient, powers
 from vrtorch.optics.wavefront import Wavefront
 
 __all__ = ["sample_pupil", "ray_psfs", "ray_psfs_many", "ray_extent_px", "ray_extents_px", "STILES_CRAWFORD_RHO"]
@@ -178,9 +178,9 @@ def ray_psfs_many(wavefronts, defocus, sizes, pitch_mrad: float, *, rays: int,
 
 def _unit_slopes(wavefronts, ux: Tensor, uy: Tensor) -> list[Tensor]:
     """``grad W`` (2, N) mrad of each eye at unit-disk points scaled to its pupil.
-    Eyes up to ``MAX_ORDER`` share one monomial basis (evaluated ``TRACE_CHUNK``
-    points at a time: its temporaries grow with the order); higher orders use
-    the recursion."""
+    Eyes up to ``MAX_ORDER`` share one table of powers of x and y (evaluated
+    ``TRACE_CHUNK`` points at a time: its temporaries grow with the order);
+    higher orders use the recursion."""
     low = [e for e, wf in enumerate(wavefronts) if wf.max_order <= MAX_ORDER]
     out: list = [None] * len(wavefronts)
     for e, wf in enumerate(wavefronts):
@@ -191,9 +191,9 @@ def _unit_slopes(wavefronts, ux: Tensor, uy: Tensor) -> list[Tensor]:
         degree = max(p.order for p in polys.values()) - 1
         parts = {e: [] for e in low}
         for s0 in range(0, ux.numel(), TRACE_CHUNK):
-            basis = monomial_basis(ux[s0:s0 + TRACE_CHUNK], uy[s0:s0 + TRACE_CHUNK], degree)
+            table = powers(ux[s0:s0 + TRACE_CHUNK], uy[s0:s0 + TRACE_CHUNK], degree)
             for e in low:
-                parts[e].append(polys[e].from_basis(basis) / wavefronts[e].radius_mm)
+                parts[e].append(polys[e].from_powers(table) / wavefronts[e].radius_mm)
         for e in low:
             out[e] = torch.cat(parts[e], dim=1)
     return out
