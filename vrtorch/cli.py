@@ -154,55 +154,64 @@ def _close_cache(cache) -> None:
 
 
 def cmd_render(args) -> int:
+    """One scene through each eye and camera: one job task per view, run by the job
+    runner (``vrtorch.jobs.run.run_tasks``, as ``vrtorch run``), without a
+    manifest, stopping at the first error; then the comparison sheet."""
     from tqdm import tqdm
 
     from vrtorch.config.loading import load_patient
-    from vrtorch.config.scenes import load_scene
     from vrtorch.figures import comparison_sheet
-    from vrtorch.io.images import write_image
     from vrtorch.io.names import OutputFolder
-    from vrtorch.optics.chromatic import default_channels
-    from vrtorch.rendering import render
+    from vrtorch.jobs.run import Scenes, run_tasks
+    from vrtorch.jobs.schema import RenderSpec
+    from vrtorch.jobs.tasks import Task, camera_optics, eye_optics, keyed
+    from vrtorch.optics.wavefront import focus_proximity
 
-    scene = load_scene(args.scene, depth=args.depth, fov_deg=args.fov_deg, depth_kind=args.depth_kind,
-                       depth_scale_m=args.depth_scale_m, width=args.width, height=args.height)
+    scenes = Scenes()
+    spec = {"source": args.scene, "depth": args.depth, "fov_deg": args.fov_deg, "depth_kind": args.depth_kind,
+            "depth_scale_m": args.depth_scale_m, "width": args.width, "height": args.height}
+    scene = scenes.get(spec)
     out = OutputFolder(args.output)  # names from YAML files: made safe, unique in this run
     comparison = out.path("comparison", suffix=".png")
     # PNG holds 8 or 16 bits: 8-bit sources and built-in scenes get 8, 16-bit and float
     # (half, float, double) sources 16. Settled here, before any view is rendered.
     bits = args.bits or {None: 8, 8: 8}.get(scene.source_bits, 16)
-    # (caption, file stem, optics, accommodation, pupil)
-    views = []
+    focus_d = None if args.focus_m is None else focus_proximity(args.focus_m)
+    views = []  # (caption, optics name, optics, pupil), every input checked before any render
     if args.camera:
         cam = _parse_camera(args.camera, args.focus_m, args.sensor_mm)
         views.append((f"camera {cam.focal_mm:g} mm f/{cam.f_number:g}, focus {cam.focus_m:g} m",
-                      f"camera-{cam.focal_mm:g}mm-f{cam.f_number:g}", cam, 0.0, None))
-    for spec in args.patient or (() if args.camera else DEFAULT_RENDER_PATIENTS):
-        patient = load_patient(spec)
+                      *camera_optics(cam.focal_mm, cam.f_number, cam.sensor_width_mm), None))
+    for who in args.patient or (() if args.camera else DEFAULT_RENDER_PATIENTS):
+        patient = load_patient(who)
         eye = patient.wavefront if args.pupil_mm is None else patient.wavefront.rescale(args.pupil_mm)
-        if args.focus_m is not None:  # focused at the wavelength(s) the render draws
-            channels = args.channels or default_channels(scene.image.shape[1], chromatic_aberration=True)
-            acc, note = eye.accommodation_for(args.focus_m, patient.accommodation_max_d, channels=channels)
-            focus = f"focus {args.focus_m:g} m"
-        else:
-            acc, note, focus = args.accommodation, "", f"accommodation {args.accommodation:g} D"
-        if note:
-            print(f"{patient.name}: {note}")
+        focus = f"accommodation {args.accommodation:g} D" if focus_d is None else f"focus {args.focus_m:g} m"
         views.append((f"{patient.name} ({eye.refraction()}), {eye.pupil_mm:g} mm, {focus}",
-                      patient.name, eye, acc, None))
+                      patient.name, eye_optics(patient), args.pupil_mm))
+    settings = RenderSpec.model_construct(quality=args.quality, method=args.method, channels=args.channels,
+                                          assignment=args.assignment, layer_spacing=args.layer_spacing)
+    tasks = [keyed(Task(index=k, name=out.path(scene.name, name, suffix="").name, scene_name=scene.name,
+                        scene=spec, optics_name=name, optics=optics, pupil_mm=pupil, focus_d=focus_d,
+                        accommodation_d=args.accommodation if optics["kind"] == "eye" else 0.0,
+                        render=settings.model_dump(), format=f"png{bits}", extras=(), inputs={}, batch=k))
+             for k, (_, name, optics, pupil) in enumerate(views)]
     panels = [(f"{scene.name} as drawn (pinhole)", scene.image[0])]
     written = []
-    cache = _psf_cache(args)
-    for caption, stem, optics, acc, _ in tqdm(views, desc="render", unit="view",
-                                              disable=len(views) < 2 or None):
-        result = render(scene.image, scene.depth_m, optics, fov_deg=scene.fov_deg,
-                        accommodation=acc, method=args.method, channels=args.channels,
-                        quality=args.quality, assignment=args.assignment,
-                        layer_spacing=args.layer_spacing, psf_cache=cache)
+    bar = tqdm(total=len(tasks), desc="render", unit="view", disable=len(tasks) < 2 or None)
+
+    def show(record, result):
+        caption = views[record["index"]][0]
+        if record["note"]:
+            print(f"{record['optics']['name']}: {record['note']}")
         print(f"== {caption}")
         print(result.report)
-        written.append(write_image(out.path(scene.name, stem, suffix=".png"), result.image[0], bits=bits))
+        written.append(Path(args.output) / record["outputs"][0]["path"])
         panels.append((caption, result.image[0]))
+        bar.update()
+
+    cache = _psf_cache(args)
+    run_tasks(tasks, Path(args.output), None, cache, scenes=scenes, on_record=show, keep_going=False)
+    bar.close()
     written.append(comparison_sheet(panels, comparison,
                                     title=f"{scene.name}: {scene.width}x{scene.height} px, "
                                           f"{scene.fov_deg:g} deg field"))
@@ -317,7 +326,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--depth", help="depth map for an image scene (EXR/TIFF metres, PNG with --depth-scale-m)")
     r.add_argument("--depth-kind", choices=("metres", "diopters"), default="metres")
     r.add_argument("--depth-scale-m", type=float, default=None, help="metres per count of an integer depth map")
-    r.add_argument("--fov-deg", type=float, default=None, help="horizontal field of view of an image scene")
+    r.add_argument("--fov-deg", type=float, default=None,
+                   help="horizontal field of view, degrees: an image scene's (required), or a built-in "
+                        "scene's (default: the scene's own, 60 for the room)")
     r.add_argument("--width", type=_integer, default=None, help="size of a built-in scene, px")
     r.add_argument("--height", type=_integer, default=None)
     r.add_argument("--patient", action="append",

@@ -135,8 +135,10 @@ BAD = [
      "output:\n  name: '{scene}'\n", [],
      r"job.yaml:9: output.name: expected a template giving every task its own file, got '\{scene\}', "
      r"which names tasks 0 and 1 both 'room'"),
-    ("name: j\nscenes:\n  - builtin: room\n    fov_deg: 30\neyes:\n  - builtin: emmetrope\n", [],
-     r"job.yaml:3: scenes.0: expected `fov_deg` only with `image` or `glob`, got it with `builtin`"),
+    ("name: j\nscenes:\n  - file: s.yaml\n    fov_deg: 30\neyes:\n  - builtin: emmetrope\n", [],
+     r"job.yaml:3: scenes.0: expected `fov_deg` only with `builtin` or `image` or `glob`, got it with `file`"),
+    ("name: j\nscenes:\n  - builtin: room\n    fov_deg: 180\neyes:\n  - builtin: emmetrope\n", [],
+     r"job.yaml:4: scenes.0.fov_deg: expected a value in \[0.1, 179\] degrees, got 180"),
     ("name: j\nscenes:\n  - builtin: room\ncameras:\n  - {focal_mm: 100, f_number: 2}\nfocus:\n"
      "  distances_m: [0.05]\n", [],
      r"job.yaml:6: focus: expected focus distances beyond camera-100mm-f2's focal length \(0.1 m\), got 0.05 m"),

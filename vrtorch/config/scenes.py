@@ -21,7 +21,7 @@ def load_scene(spec: str | os.PathLike, *, depth: str | os.PathLike | None = Non
     """A scene to render.
 
     ``spec`` is ``builtin:NAME`` (procedural, exact depth; ``width``/``height``
-    set its size), a scene ``.yaml`` (image, depth and field of view, paths
+    set its size, ``fov_deg`` its field of view, default the scene's), a scene ``.yaml`` (image, depth and field of view, paths
     relative to the file), or an image file, which then needs ``depth`` (a
     depth map file) and ``fov_deg``.
 
@@ -33,7 +33,7 @@ def load_scene(spec: str | os.PathLike, *, depth: str | os.PathLike | None = Non
 
     spec_s = str(spec)
     if spec_s.startswith(BUILTIN):
-        return get_scene(spec_s[len(BUILTIN):], width=width, height=height)
+        return get_scene(spec_s[len(BUILTIN):], width=width, height=height, fov_deg=fov_deg)
     path = Path(spec)
     if path.suffix.lower() in (".yaml", ".yml"):
         data, lines = _load_yaml_with_lines(path)

@@ -16,7 +16,11 @@ focus settings share PSFs too.
 file and ``cores // N`` torch threads; whole batches go to one worker.
 ``--executor ray`` deals the batches the same way into N Ray tasks. A failing
 task is recorded with its error and the run goes on. Ctrl-C (SIGINT) stops
-every local process after its current task.
+every process, local or Ray, after its current task; a second Ctrl-C stops at
+once (writes are atomic: no partial file either way).
+
+``vrtorch render`` runs its views through :func:`run_tasks` too, as tasks
+without a manifest that raise their first error.
 """
 from __future__ import annotations
 
@@ -30,13 +34,14 @@ from collections import OrderedDict
 from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
 from pathlib import Path
+from types import SimpleNamespace
 
 from vrtorch.errors import ArgumentError
 from vrtorch.jobs.manifest import Manifest, completed, file_sha256, read_records, versions
 from vrtorch.jobs.tasks import Job, Task, shard_tasks
 
-__all__ = ["RunSummary", "run_job", "run_tasks", "render_task", "plan_task", "manifest_name",
-           "cpu_cores", "task_table", "write_previews"]
+__all__ = ["RunSummary", "Scenes", "run_job", "run_tasks", "render_task", "plan_task",
+           "manifest_name", "cpu_cores", "task_table", "write_previews"]
 
 SCENES_HELD = 8  # loaded scenes kept per process
 
@@ -86,8 +91,8 @@ def manifest_name(shard: tuple[int, int] | None, worker: str | None = None) -> s
 
 # ---------------------------------------------------------------- one task
 
-class _Scenes:
-    """The last few scenes loaded, by load spec."""
+class Scenes:
+    """The last few scenes loaded, by load spec (a task's ``scene``)."""
 
     def __init__(self):
         self._held: OrderedDict[str, object] = OrderedDict()
@@ -97,14 +102,8 @@ class _Scenes:
 
         key = repr(sorted(spec.items()))
         if key not in self._held:
-            if spec["kind"] == "builtin":
-                scene = load_scene(f"builtin:{spec['builtin']}", width=spec["width"], height=spec["height"])
-            elif spec["kind"] == "file":
-                scene = load_scene(spec["file"])
-            else:
-                scene = load_scene(spec["image"], depth=spec["depth"], fov_deg=spec["fov_deg"],
-                                   depth_kind=spec["depth_kind"], depth_scale_m=spec["depth_scale_m"])
-            self._held[key] = scene
+            source, options = spec["source"], {k: v for k, v in spec.items() if k != "source"}
+            self._held[key] = load_scene(source, **options)
             while len(self._held) > SCENES_HELD:
                 self._held.popitem(last=False)
         self._held.move_to_end(key)
@@ -127,7 +126,7 @@ def _view(task: Task, scene):
     if task.pupil_mm is not None:
         eye = eye.rescale(task.pupil_mm)
     if task.focus_d is None:
-        return eye, 0.0, ""
+        return eye, task.accommodation_d, ""
     channels = task.render["channels"] or default_channels(scene.image.shape[1], chromatic_aberration=True)
     focus_m = math.inf if task.focus_d == 0 else 1 / task.focus_d
     acc, note = eye.accommodation_for(focus_m, o["accommodation_max_d"], channels=channels)
@@ -144,18 +143,18 @@ def _render_args(task: Task, scene, accommodation: float) -> dict:
                 assignment=r["assignment"], generator=torch.Generator().manual_seed(r["seed"]))
 
 
-def plan_task(task: Task, scenes: _Scenes | None = None):
+def plan_task(task: Task, scenes: Scenes | None = None):
     """The task's :class:`~vrtorch.rendering.RenderPlan` (nothing is rendered)."""
     from vrtorch.rendering import plan_render
 
-    scene = (scenes or _Scenes()).get(task.scene)
+    scene = (scenes or Scenes()).get(task.scene)
     optics, acc, _ = _view(task, scene)
     return plan_render(scene.image, scene.depth_m, optics, **_render_args(task, scene, acc))
 
 
-def render_task(task: Task, folder: Path, cache, scenes: _Scenes, plan=None) -> dict:
+def render_task(task: Task, folder: Path, cache, scenes: Scenes, plan=None):
     """Render one task (from ``plan`` if it was planned already), write its files
-    atomically, return its ``done`` record."""
+    atomically; return its ``done`` record and the ``RenderResult``."""
     from vrtorch.figures import psf_contact_sheet
     from vrtorch.io.depth import write_depth
     from vrtorch.io.images import write_image
@@ -182,7 +181,7 @@ def render_task(task: Task, folder: Path, cache, scenes: _Scenes, plan=None) -> 
             write_depth(folder / rel, scene.depth_m[0])
     t3 = time.perf_counter()
     hits, built = result.report.psf_slices
-    return {
+    record = {
         "kind": "task", "status": "done", "key": task.key, "index": task.index, "name": task.name,
         "scene": {"name": task.scene_name, "spec": task.scene, "fov_deg": scene.fov_deg,
                   "size": list(scene.image.shape[-2:])},
@@ -202,6 +201,7 @@ def render_task(task: Task, folder: Path, cache, scenes: _Scenes, plan=None) -> 
         "host": socket.gethostname(), "pid": os.getpid(),
         "finished_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
     }
+    return record, result
 
 
 def _failed(task: Task, error: BaseException) -> dict:
@@ -212,7 +212,7 @@ def _failed(task: Task, error: BaseException) -> dict:
             "finished_at": datetime.now(timezone.utc).isoformat(timespec="seconds")}
 
 
-def _prefetch(tasks: list[Task], cache, scenes: _Scenes, manifest: Manifest) -> dict:
+def _prefetch(tasks: list[Task], cache, scenes: Scenes, manifest: Manifest | None) -> dict:
     """Build, in one call, the union of the PSF slices that ``tasks`` (one batch, one
     scene: they differ only in focus) request, so each of them finds all its slices.
     Returns their plans by key (to be rendered as planned)."""
@@ -229,23 +229,23 @@ def _prefetch(tasks: list[Task], cache, scenes: _Scenes, manifest: Manifest) -> 
     union = sorted({p for r in requests for p in r.proximities})
     t0, misses = time.perf_counter(), cache.misses
     cache.get(first.with_proximities(union))
-    manifest.append({"kind": "psf_stack", "tasks": [t.key for t in tasks], "slices": len(union),
-                     "slices_built": cache.misses - misses, "plan_s": round(t0 - t_plan, 4),
-                     "seconds": round(time.perf_counter() - t0, 4),
-                     "finished_at": datetime.now(timezone.utc).isoformat(timespec="seconds")})
+    if manifest is not None:
+        manifest.append({"kind": "psf_stack", "tasks": [t.key for t in tasks], "slices": len(union),
+                         "slices_built": cache.misses - misses, "plan_s": round(t0 - t_plan, 4),
+                         "seconds": round(time.perf_counter() - t0, 4),
+                         "finished_at": datetime.now(timezone.utc).isoformat(timespec="seconds")})
     return plans
 
 
-def run_tasks(tasks: list[Task], folder: Path, manifest_path: Path, *, should_stop=lambda: False,
-              on_record=lambda record: None, cache_bytes: int = 512 << 20,
-              cache_dir=None) -> bool:
-    """Render ``tasks`` in order in this process, appending a record per task, with
-    one PSF cache (persistent in ``cache_dir`` if given). Returns False if it
-    stopped early (``should_stop()`` became true)."""
-    from vrtorch.psf import PSFCache
-
-    cache = PSFCache(max_bytes=cache_bytes, folder=cache_dir)
-    scenes, manifest = _Scenes(), Manifest(manifest_path)
+def run_tasks(tasks: list[Task], folder: Path, manifest: Manifest | None, cache, *,
+              scenes: Scenes | None = None, should_stop=lambda: False,
+              on_record=lambda record, result: None, keep_going: bool = True) -> bool:
+    """Render ``tasks`` in order in this process with one PSF cache, appending a
+    record per task to ``manifest`` (None: keep none) and passing it, with the
+    ``RenderResult`` (None for a failed task), to ``on_record``. A failing task is
+    recorded and the rest go on; with ``keep_going=False`` its error is raised
+    instead. Returns False if it stopped early (``should_stop()`` became true)."""
+    scenes = scenes or Scenes()
     i = 0
     while i < len(tasks):
         j = i
@@ -256,11 +256,14 @@ def run_tasks(tasks: list[Task], folder: Path, manifest_path: Path, *, should_st
             if should_stop():
                 return False
             try:
-                record = render_task(task, folder, cache, scenes, plans.pop(task.key, None))
+                record, result = render_task(task, folder, cache, scenes, plans.pop(task.key, None))
             except Exception as e:  # recorded; the job goes on
-                record = _failed(task, e)
-            manifest.append(record)
-            on_record(record)
+                if not keep_going:
+                    raise
+                record, result = _failed(task, e), None
+            if manifest is not None:
+                manifest.append(record)
+            on_record(record, result)
         i = j
     return True
 
@@ -277,32 +280,55 @@ def _worker(slot: int, tasks: list[Task], folder: str, manifest_path: str, threa
             stop, queue, cache_dir) -> None:
     import torch
 
+    from vrtorch.psf import PSFCache
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop
     torch.set_num_threads(threads)
     try:
-        run_tasks(tasks, Path(folder), Path(manifest_path), should_stop=stop.is_set,
-                  on_record=lambda r: queue.put(_brief(r)), cache_dir=cache_dir)
+        run_tasks(tasks, Path(folder), Manifest(manifest_path), PSFCache(folder=cache_dir),
+                  should_stop=stop.is_set, on_record=lambda r, _: queue.put(_brief(r)))
     finally:
         queue.put(None)
 
 
+class _RayStop:
+    """A Ray actor holding the run's stop flag: the driver sets it on Ctrl-C, each
+    Ray task reads it before each of its tasks."""
+
+    def __init__(self):
+        self.stopped = False
+
+    def set(self) -> None:
+        self.stopped = True
+
+    def is_set(self) -> bool:
+        return self.stopped
+
+
 def _ray_share(tasks: list[Task], folder: str, manifest_path: str, threads: int,
-               cache_dir) -> list[dict]:
-    """One Ray task: a share of the job's tasks, with its own PSF cache and manifest file."""
+               cache_dir, stop) -> list[dict]:
+    """One Ray task: a share of the job's tasks, with its own PSF cache and manifest
+    file, stopping after its current task once the ``stop`` actor is set."""
+    import ray
     import torch
+
+    from vrtorch.psf import PSFCache
 
     torch.set_num_threads(threads)
     records: list[dict] = []
-    run_tasks(tasks, Path(folder), Path(manifest_path), on_record=lambda r: records.append(_brief(r)),
-              cache_dir=cache_dir)
+    run_tasks(tasks, Path(folder), Manifest(manifest_path), PSFCache(folder=cache_dir),
+              should_stop=lambda: ray.get(stop.is_set.remote()),
+              on_record=lambda r, _: records.append(_brief(r)))
     return records
 
 
 def _run_ray(job: Job, todo: list[Task], shard, workers: int, on_record,
              address: str | None, cache_dir) -> tuple[bool, list[str]]:
     """Run the tasks as ``workers`` Ray tasks (whole batches each, as local workers get
-    them) on the cluster at ``address``, or on a local one started for this run. The
-    output folder must be one every node writes to (a shared file system)."""
+    them) on the cluster at ``address``, or on a local one started for this run, and
+    collect their records; (not interrupted, crashed Ray tasks). The output folder
+    must be one every node writes to (a shared file system). Ctrl-C sets a stop
+    flag that every Ray task reads before its next task, as local workers do."""
     try:
         import ray
     except ImportError:
@@ -314,18 +340,22 @@ def _run_ray(job: Job, todo: list[Task], shard, workers: int, on_record,
     try:
         shares = _deal(todo, workers)
         threads = max(1, cpu_cores() // len(shares)) if address is None else 1
+        stop = ray.remote(num_cpus=0)(_RayStop).remote()
         remote = ray.remote(num_cpus=threads, max_retries=0)(_ray_share)
         pending = [remote.remote(share, str(job.folder), str(job.folder / manifest_name(shard, f"r{k}")),
-                                 threads, cache_dir) for k, share in enumerate(shares)]
+                                 threads, cache_dir, stop) for k, share in enumerate(shares)]
         crashed = []
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            try:
-                for record in ray.get(done[0]):
-                    on_record(record)
-            except ray.exceptions.RayError as e:  # a node or worker died; its tasks are left
-                crashed.append(f"a Ray task ({type(e).__name__})")
-        return True, crashed
+        with _StopFlag(SimpleNamespace(set=stop.set.remote)) as flag:
+            while pending:
+                # a timeout, so that a Ctrl-C is handled within a second whatever Ray does
+                done, pending = ray.wait(pending, num_returns=1, timeout=1.0)
+                for ref in done:
+                    try:
+                        for record in ray.get(ref):
+                            on_record(record)
+                    except ray.exceptions.RayError as e:  # a node or worker died; its tasks are left
+                        crashed.append(f"a Ray task ({type(e).__name__})")
+        return not flag.is_set(), crashed
     finally:
         if started:
             ray.shutdown()
@@ -428,9 +458,12 @@ def run_job(job: Job, *, shard: tuple[int, int] | None = None, workers: int = 1,
     if executor == "ray" and todo:
         finished, summary.crashed = _run_ray(job, todo, shard, workers, on_record, ray_address, cache_dir)
     elif workers == 1 or len(todo) < 2:
+        from vrtorch.psf import PSFCache
+
         with _StopFlag() as stop:
-            finished = run_tasks(todo, job.folder, job.folder / manifest_name(shard),
-                                 should_stop=stop.is_set, on_record=on_record, cache_dir=cache_dir)
+            finished = run_tasks(todo, job.folder, Manifest(job.folder / manifest_name(shard)),
+                                 PSFCache(folder=cache_dir), should_stop=stop.is_set,
+                                 on_record=lambda r, _: on_record(r))
     else:
         finished, summary.crashed = _run_processes(job, todo, shard, workers, on_record, cache_dir)
     bar.close()
@@ -535,7 +568,7 @@ def task_table(job: Job, tasks: list[Task], *, estimate: bool = False) -> str:
     from vrtorch.jobs.tasks import focus_label
 
     proven = completed(job.folder) if job.folder.is_dir() else {}
-    scenes = _Scenes()
+    scenes = Scenes()
     head = f"{'task':>5} {'state':>5}  {'optics':<22} {'pupil':>7} {'focus':>8}  {'scene':<16}"
     if estimate:
         head += f" {'layers':>6} {'est. s':>7} {'MiB':>6}"

@@ -86,9 +86,11 @@ def _only_with(model, kind: str, allowed: dict[str, tuple[str, ...]]) -> None:
 
 class SceneSpec(ConfigModel):
     """One scene, or a folder of them: exactly one of ``builtin`` (a procedural
-    scene, sized by ``width``/``height``), ``file`` (a scene YAML), ``image``
-    (with ``depth`` and ``fov_deg``) or ``glob`` (image files; ``depth`` is a
-    template in which ``{stem}`` is each image's name without extension)."""
+    scene, sized by ``width``/``height``, seen through ``fov_deg``, default the
+    scene's: room 60, dof 39.6, tumbling-e 16 degrees), ``file`` (a scene
+    YAML), ``image`` (with ``depth`` and ``fov_deg``) or ``glob`` (image files;
+    ``depth`` is a template in which ``{stem}`` is each image's name without
+    extension)."""
 
     builtin: Optional[Literal["room", "dof", "tumbling-e"]] = None
     file: Optional[Name] = None
@@ -106,7 +108,7 @@ class SceneSpec(ConfigModel):
     def _one_kind(self) -> SceneSpec:
         kind = _exactly_one(self, ("builtin", "file", "image", "glob"))
         _only_with(self, kind, {"width": ("builtin",), "height": ("builtin",),
-                                "depth": ("image", "glob"), "fov_deg": ("image", "glob"),
+                                "depth": ("image", "glob"), "fov_deg": ("builtin", "image", "glob"),
                                 "depth_scale_m": ("image", "glob")})
         if kind in ("image", "glob") and (self.depth is None or self.fov_deg is None):
             raise _fail("choice", f"expected `depth` and `fov_deg` with `{kind}`, got "

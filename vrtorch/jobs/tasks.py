@@ -30,7 +30,7 @@ from vrtorch.jobs.manifest import file_sha256
 from vrtorch.jobs.schema import JobConfig
 
 __all__ = ["Job", "Task", "load_job", "apply_override", "parse_shard", "shard_tasks",
-           "focus_label"]
+           "focus_label", "eye_optics", "camera_optics", "keyed"]
 
 SUFFIX = {"png8": ".png", "png16": ".png", "exr": ".exr"}
 MAX_ACCOMMODATION_D = 30.0  # render()'s bound on accommodation (rendering.inputs.check_settings)
@@ -44,17 +44,21 @@ class Task:
         index: position in the job's canonical order (sorted so that tasks
             sharing PSFs, the same optics and pupil, are adjacent).
         name: output stem relative to the job folder (``/`` separates folders).
-        scene: how to load the scene (``kind`` builtin/file/image plus its fields).
+        scene: ``load_scene``'s arguments: ``source`` (``builtin:NAME``, a scene
+            YAML or an image) and its options (size, field of view, depth map).
         optics: ``kind`` eye (coefficients µm, pupil mm, wavelength nm,
-            accommodation amplitude D) or camera (focal mm, f-number, sensor mm).
+            accommodation amplitude D) or camera (focal mm, f-number, sensor mm);
+            see :func:`eye_optics` and :func:`camera_optics`.
         pupil_mm: render pupil of an eye (None: its measured one; cameras None).
-        focus_d: focus proximity, diopters (0 is infinity); None: eyes relaxed,
-            cameras at infinity.
+        focus_d: focus proximity, diopters (0 is infinity); None: eyes at
+            ``accommodation_d``, cameras at infinity.
         render: RenderSpec fields; format: png8/png16/exr; extras: see OutputSpec.
         inputs: file path -> SHA-256 of every input file the task reads.
         batch: tasks of one batch share their optics and pupil (one PSF family).
         group, frame: animation group ("" for none) and frame number within it.
         compare: comparison sheet the task appears on ("" for none).
+        accommodation_d: an eye's accommodation, D, when ``focus_d`` is None
+            (job files relax their eyes: 0; ``vrtorch render --accommodation``).
         key: SHA-256 of everything above that decides the outputs.
     """
 
@@ -74,6 +78,7 @@ class Task:
     group: str = ""
     frame: int = 0
     compare: str = ""
+    accommodation_d: float = 0.0
     key: str = field(default="", compare=False)
 
     def outputs(self) -> list[str]:
@@ -89,8 +94,8 @@ class Task:
         """The values the key hashes."""
         return {"vrtorch": __version__, "name": self.name, "scene": self.scene,
                 "inputs": self.inputs, "optics": self.optics, "pupil_mm": self.pupil_mm,
-                "focus_d": self.focus_d, "render": self.render, "format": self.format,
-                "extras": list(self.extras)}
+                "focus_d": self.focus_d, "accommodation_d": self.accommodation_d,
+                "render": self.render, "format": self.format, "extras": list(self.extras)}
 
 
 @dataclass(frozen=True)
@@ -105,6 +110,29 @@ class Job:
     @property
     def name(self) -> str:
         return self.config.name
+
+
+def eye_optics(patient) -> dict:
+    """A task's ``optics`` for a loaded patient: plain values a worker rebuilds the eye from."""
+    wf = patient.wavefront
+    return {"kind": "eye", "coefficients_um": [float(c) for c in wf.coefficients.tolist()],
+            "pupil_mm": wf.pupil_mm, "wavelength_nm": wf.wavelength_nm,
+            "accommodation_max_d": patient.accommodation_max_d}
+
+
+def camera_optics(focal_mm: float, f_number: float, sensor_mm: float,
+                  name: str | None = None) -> tuple[str, dict]:
+    """(optics name, a task's ``optics``) of a thin-lens camera: ``NAME-fN``, by
+    default ``camera-<focal>mm-f<N>`` (``camera-50mm-f2``)."""
+    base = name or f"camera-{focal_mm:g}mm"
+    return f"{base}-f{f_number:g}", {"kind": "camera", "focal_mm": focal_mm, "f_number": f_number,
+                                    "sensor_mm": sensor_mm, "base": base}
+
+
+def keyed(task: Task) -> Task:
+    """``task`` with its ``key``: the SHA-256 of its :meth:`Task.identity`."""
+    text = json.dumps(task.identity(), sort_keys=True, separators=(",", ":"))
+    return replace(task, key=hashlib.sha256(text.encode()).hexdigest())
 
 
 def focus_label(focus_d: float | None) -> str:
@@ -245,8 +273,8 @@ def _scenes(config: JobConfig, base: Path, at: _Located, digest) -> list[tuple[s
     for i, s in enumerate(config.scenes):
         loc = ("scenes", i)
         if s.builtin is not None:
-            out.append((s.name or s.builtin, {"kind": "builtin", "builtin": s.builtin,
-                                              "width": s.width, "height": s.height}, {}, i))
+            out.append((s.name or s.builtin, {"source": f"builtin:{s.builtin}", "width": s.width,
+                                              "height": s.height, "fov_deg": s.fov_deg}, {}, i))
         elif s.file is not None:
             f = _existing(base / s.file, at, loc + ("file",))
             try:
@@ -256,7 +284,7 @@ def _scenes(config: JobConfig, base: Path, at: _Located, digest) -> list[tuple[s
                 raise _first_line(e) from None
             image = _existing(f.parent / cfg.image, at, loc + ("file",))
             depth = _existing(f.parent / cfg.depth.path, at, loc + ("file",))
-            out.append((s.name or cfg.name, {"kind": "file", "file": str(f)},
+            out.append((s.name or cfg.name, {"source": str(f)},
                         {**digest(f), **digest(image), **digest(depth)}, i))
         else:
             if s.image is not None:
@@ -275,7 +303,7 @@ def _scenes(config: JobConfig, base: Path, at: _Located, digest) -> list[tuple[s
                                                      f"got {s.depth!r}") from None
             for image, depth in pairs:
                 name = s.name if s.image is not None and s.name else image.stem
-                out.append((name, {"kind": "image", "image": str(image), "depth": str(depth),
+                out.append((name, {"source": str(image), "depth": str(depth),
                                    "fov_deg": s.fov_deg, "depth_kind": s.depth_kind,
                                    "depth_scale_m": s.depth_scale_m},
                             {**digest(image), **digest(depth)}, i))
@@ -307,22 +335,15 @@ def _optics(config: JobConfig, base: Path, at: _Located, digest) -> list[tuple[s
         except ConfigError as err:
             key = "builtin" if e.builtin is not None else "patient" if e.patient is not None else "zernike"
             raise at.error(loc + (key,), str(err).splitlines()[0]) from None
-        wf = patient.wavefront
-        out.append((e.name or patient.name,
-                    {"kind": "eye", "coefficients_um": [float(c) for c in wf.coefficients.tolist()],
-                     "pupil_mm": wf.pupil_mm, "wavelength_nm": wf.wavelength_nm,
-                     "accommodation_max_d": patient.accommodation_max_d}, inputs, i))
+        out.append((e.name or patient.name, eye_optics(patient), inputs, i))
     for i, c in enumerate(config.cameras):
         for f_number in c.f_numbers:
             try:
                 ThinLens(c.focal_mm, f_number, math.inf, c.sensor_mm)
             except VrtorchError as err:
                 raise at.error(("cameras", i), str(err)) from None
-            base_name = c.name or f"camera-{c.focal_mm:g}mm"
-            out.append((f"{base_name}-f{f_number:g}",
-                        {"kind": "camera", "focal_mm": c.focal_mm, "f_number": f_number,
-                         "sensor_mm": c.sensor_mm, "base": base_name},
-                        {}, len(config.eyes) + i))
+            out.append((*camera_optics(c.focal_mm, f_number, c.sensor_mm, c.name), {},
+                        len(config.eyes) + i))
     return out
 
 
@@ -435,7 +456,7 @@ def _expand(config: JobConfig, scenes, optics, at: _Located) -> list[Task]:
                                                f"got {out.name!r}, which names tasks {other.index} and "
                                                f"{t.index} both {t.name!r} (add {{focus}}, {{pupil}}, "
                                                "{frame} or {index})")
-    return [_with_key(t) for t in tasks]
+    return [keyed(t) for t in tasks]
 
 
 def _group_key(animate, scene, opt, pupil, focus_d):
@@ -464,7 +485,3 @@ def _format_name(template: str, labels: dict) -> str:
     parts = [safe_name(p) for p in text.replace("\\", "/").split("/") if p.strip(". ")]
     return "/".join(parts) or "unnamed"
 
-
-def _with_key(task: Task) -> Task:
-    text = json.dumps(task.identity(), sort_keys=True, separators=(",", ":"))
-    return replace(task, key=hashlib.sha256(text.encode()).hexdigest())

@@ -10,6 +10,7 @@ from torch import Tensor
 from vrtorch.errors import ArgumentError, ShapeError, check_choice, check_range, check_shape
 from vrtorch.psf.stack import ARCMIN_RAD
 from vrtorch.rendering.settings import QUALITY
+from vrtorch.scenes import MAX_FOV_DEG
 
 __all__ = ["check_inputs", "check_settings", "pixel_arcmin_for", "proximity_map", "work_scale", "unscale"]
 
@@ -22,7 +23,7 @@ SAFE_RANGE = {torch.float32: (2.0 ** -60, 2.0 ** 60), torch.float64: (2.0 ** -90
 
 def pixel_arcmin_for(fov_deg: float, width_px: int) -> float:
     """Angular pitch at the image centre, ``2 tan(fov / 2) / W`` rad, in arcmin (PHYSICS.md)."""
-    fov = check_range("fov_deg", fov_deg, 0.0, 179.0, "degrees", error=ArgumentError, low_open=True)
+    fov = check_range("fov_deg", fov_deg, 0.0, MAX_FOV_DEG, "degrees", error=ArgumentError, low_open=True)
     return 2 * math.tan(math.radians(fov) / 2) / width_px / ARCMIN_RAD
 
 

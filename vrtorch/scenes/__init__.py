@@ -15,9 +15,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from vrtorch.errors import ArgumentError
+from vrtorch.errors import ArgumentError, check_range
 from vrtorch.scenes.canvas import ChartRow, Scene, SceneObject
-from vrtorch.scenes.chart import MIN_LETTER_PX, tumbling_e_scene
+from vrtorch.scenes.chart import MIN_LETTER_PX, TUMBLING_E_FOV_DEG, tumbling_e_scene
+from vrtorch.scenes.dof import FOV_DEG as DOF_FOV_DEG
 from vrtorch.scenes.dof import dof_scene
 from vrtorch.scenes.layered import LAYERED_SCENES, LayeredScene, Plane, layered_scene
 from vrtorch.scenes.glyphs import (
@@ -28,6 +29,7 @@ from vrtorch.scenes.glyphs import (
     text_bitmap,
     tumbling_e,
 )
+from vrtorch.scenes.room import FOV_DEG as ROOM_FOV_DEG
 from vrtorch.scenes.room import room_scene
 
 __all__ = [
@@ -37,12 +39,14 @@ __all__ = [
     "SCENES",
     "MIN_SIZE_PX",
     "MAX_SIZE_PX",
+    "MAX_FOV_DEG",
     "MIN_LETTER_PX",
     "SLOAN_LETTERS",
     "TUMBLING_E_ORIENTATIONS",
     "scene_names",
     "get_scene",
     "default_size",
+    "default_fov_deg",
     "sloan_letter",
     "tumbling_e",
     "font_glyph",
@@ -55,12 +59,13 @@ __all__ = [
 
 MIN_SIZE_PX = 64
 MAX_SIZE_PX = 8192
+MAX_FOV_DEG = 179.0  # widest horizontal field, degrees (render's bound on any scene)
 
-# name -> (builder(width, height), default (width, height))
-_REGISTRY: dict[str, tuple[Callable[[int, int], Scene], tuple[int, int]]] = {
-    "room": (room_scene, (960, 540)),
-    "dof": (dof_scene, (960, 640)),
-    "tumbling-e": (tumbling_e_scene, (960, 720)),
+# name -> (builder(width, height, fov_deg), default (width, height), default fov_deg)
+_REGISTRY: dict[str, tuple[Callable[[int, int, float], Scene], tuple[int, int], float]] = {
+    "room": (room_scene, (960, 540), ROOM_FOV_DEG),
+    "dof": (dof_scene, (960, 640), DOF_FOV_DEG),
+    "tumbling-e": (tumbling_e_scene, (960, 720), TUMBLING_E_FOV_DEG),
 }
 
 SCENES: tuple[str, ...] = tuple(_REGISTRY)
@@ -75,6 +80,12 @@ def scene_names() -> tuple[str, ...]:
 def default_size(name: str) -> tuple[int, int]:
     """Default ``(width, height)`` of scene ``name``, pixels."""
     return _lookup(name)[1]
+
+
+def default_fov_deg(name: str) -> float:
+    """Default horizontal field of view of scene ``name``, degrees: room 60,
+    dof 39.6 (a 50 mm lens on a 36 mm sensor), tumbling-e 16."""
+    return _lookup(name)[2]
 
 
 def _lookup(name: str):
@@ -92,26 +103,29 @@ def _check_size(key: str, value) -> int:
     return value
 
 
-def get_scene(name: str, *, width: int | None = None, height: int | None = None) -> Scene:
+def get_scene(name: str, *, width: int | None = None, height: int | None = None,
+              fov_deg: float | None = None) -> Scene:
     """Render the built-in scene ``name``.
 
     Args:
         name: one of ``scene_names()``.
         width, height: image size, pixels, each in [``MIN_SIZE_PX``,
             ``MAX_SIZE_PX``]. Left out, they take the scene's default; given
-            one alone, the other follows the default aspect ratio. The
-            horizontal field of view is fixed by the scene, so the pixel pitch
-            is ``2 tan(fov / 2) / width``.
+            one alone, the other follows the default aspect ratio.
+        fov_deg: horizontal field of view, degrees, in (0, ``MAX_FOV_DEG``];
+            left out, the scene's default (``default_fov_deg``). Objects keep
+            their places and sizes in the world, so a narrower field sees
+            less of the scene; the pixel pitch is ``2 tan(fov / 2) / width``.
 
     Returns:
         A ``Scene``: image ``(1, 3, H, W)`` float32 linear light in [0, 1],
         depth ``(1, 1, H, W)`` float32 metres (``inf`` at infinity).
 
     Raises:
-        ArgumentError: unknown name (the message lists the valid ones) or a size
-            outside the valid range.
+        ArgumentError: unknown name (the message lists the valid ones), or a size
+            or field of view outside the valid range.
     """
-    builder, (w0, h0) = _lookup(name)
+    builder, (w0, h0), fov0 = _lookup(name)
     if width is None and height is None:
         width, height = w0, h0
     elif height is None:
@@ -120,4 +134,6 @@ def get_scene(name: str, *, width: int | None = None, height: int | None = None)
     elif width is None:
         height = _check_size("height", height)
         width = max(MIN_SIZE_PX, round(height * w0 / h0))
-    return builder(_check_size("width", width), _check_size("height", height))
+    fov = fov0 if fov_deg is None else check_range("scene fov_deg", fov_deg, 0.0, MAX_FOV_DEG, "degrees",
+                                                   error=ArgumentError, low_open=True)
+    return builder(_check_size("width", width), _check_size("height", height), fov)

@@ -29,7 +29,11 @@ __all__ = [
     "draw_chart",
     "describe_rows",
     "tumbling_e_scene",
+    "TUMBLING_E_FOV_DEG",
 ]
+
+TUMBLING_E_FOV_DEG = 16.0
+"""Default horizontal field of the tumbling-E scene, degrees."""
 
 MIN_LETTER_PX = 4.5
 """Smallest optotype height drawn, pixels (stroke >= 0.9 px)."""
@@ -130,14 +134,14 @@ def describe_rows(rows: list[ChartRow]) -> str:
                      f"{r.letter_px:.1f} px) {r.letters}" for r in rows)
 
 
-def tumbling_e_scene(width: int, height: int) -> Scene:
-    """A tumbling-E chart at 6 m on a grey wall, seen through a 16 degree field.
+def tumbling_e_scene(width: int, height: int, fov_deg: float = TUMBLING_E_FOV_DEG) -> Scene:
+    """A tumbling-E chart at 6 m on a grey wall, seen through a ``fov_deg``
+    horizontal field (default 16 degrees).
 
-    At the default 960 x 720 the pixel pitch is about 1 arcmin, so every row
-    down to 20/20 (5 px) is drawn.
+    At the default 960 x 720 and 16 degrees the pixel pitch is about 1 arcmin,
+    so every row down to 20/20 (5 px) is drawn.
     """
-    fov = 16.0
-    cv = Canvas(width, height, fov)
+    cv = Canvas(width, height, fov_deg)
     z = 6.0
     hx, hy = cv.half_tan
     wall = Rect.from_tan(z, -hx * 1.1, hy * 1.1, hx * 1.1, -hy * 1.1)
@@ -149,6 +153,6 @@ def tumbling_e_scene(width: int, height: int) -> Scene:
     cv.surface("wall", wall, fn=wall_fn, ss=1, description="grey wall at 6 m")
     board, rows = draw_chart(cv, z, 0.0, 0.0, optotypes="tumbling-e")
     desc = (f"Tumbling-E chart at {z:g} m (board {board.w_m * 100:.0f} x {board.h_m * 100:.0f} cm, "
-            f"depth {z:g} m) on a grey wall at {z:g} m; horizontal fov {fov:g} deg, pixel pitch "
+            f"depth {z:g} m) on a grey wall at {z:g} m; horizontal fov {fov_deg:g} deg, pixel pitch "
             f"{cv.pixel_arcmin:.3f} arcmin. Rows (bars point R/U/L/D): {describe_rows(rows)}.")
     return cv.to_scene("tumbling-e", desc, rows)

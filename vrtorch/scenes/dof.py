@@ -72,9 +72,10 @@ def _card(cv: Canvas, k: int, z: float) -> None:
     cv.text(inner.child(0.45 * u, 0.89 * u + (0.30 * u - cap) / 2, u, cap), label, _BLACK, cap)
 
 
-def dof_scene(width: int, height: int) -> Scene:
-    """Render the depth-of-field scene at ``width x height`` pixels."""
-    cv = Canvas(width, height, FOV_DEG)
+def dof_scene(width: int, height: int, fov_deg: float = FOV_DEG) -> Scene:
+    """Render the depth-of-field scene at ``width x height`` pixels through a
+    ``fov_deg`` horizontal field (default: a 50 mm lens on a 36 mm sensor)."""
+    cv = Canvas(width, height, fov_deg)
     hx, hy = cv.half_tan
     sky = Rect.from_tan(Z_WALL, -hx * 1.2, hy * 1.2, hx * 1.2, -hy * 1.2)
     cv.surface("sky", sky, fn=_sky, ss=1, depth_m=math.inf, description="sky at infinity")
@@ -91,6 +92,6 @@ def dof_scene(width: int, height: int) -> Scene:
     desc = (f"Depth-of-field targets: cards at {', '.join(f'{z:g}' for z in CARD_DISTANCES_M)} m "
             f"(left to right, each {math.degrees(2 * math.atan(_CARD_TAN_W / 2)):.1f} deg wide: "
             f"8 x 8 checkerboard, 16-spoke Siemens star, distance label), a brick wall at "
-            f"{Z_WALL:g} m, sky at infinity above it. Horizontal fov {FOV_DEG:.2f} deg "
-            f"(50 mm lens, 36 mm sensor), pixel pitch {cv.pixel_arcmin:.3f} arcmin.")
+            f"{Z_WALL:g} m, sky at infinity above it. Horizontal fov {fov_deg:.2f} deg, "
+            f"pixel pitch {cv.pixel_arcmin:.3f} arcmin.")
     return cv.to_scene("dof", desc)

@@ -1,9 +1,12 @@
 """The ``room`` scene: a wall with an eye chart at 6 m, a window onto the
 landscape at infinity, a sideboard at 3 m, a table at 1.2 m, a page of text at
-40 cm and a phone at 30 cm, all seen by a pinhole eye with a 60 degree field.
+40 cm and a phone at 30 cm, all seen by a pinhole eye with a 60 degree field
+by default (the seed's room was seen through 46 degrees).
 
 Every object is a rectangle facing the viewer at its own distance (a curved
 outline at most, such as the phone's rounded corners), so its depth is exact.
+Objects stand at fixed directions and sizes; a narrower field sees less of the
+room at a finer pixel pitch (the wall and table always fill the frame).
 """
 from __future__ import annotations
 
@@ -14,9 +17,9 @@ import numpy as np
 from vrtorch.scenes.canvas import Canvas, Rect, Scene
 from vrtorch.scenes.chart import describe_rows, draw_chart
 
-__all__ = ["room_scene", "PAGE_LINES", "PHONE_LINES"]
+__all__ = ["room_scene", "FOV_DEG", "PAGE_LINES", "PHONE_LINES"]
 
-FOV_DEG = 60.0
+FOV_DEG = 60.0  # default horizontal field, degrees
 Z_WALL, Z_SIDEBOARD, Z_TABLE, Z_PAGE, Z_PHONE = 6.0, 3.0, 1.2, 0.4, 0.3
 
 # (text, capital height in mm) of the page, top to bottom.
@@ -244,9 +247,10 @@ def _phone(cv: Canvas) -> None:
         y += cap * 1.8
 
 
-def room_scene(width: int, height: int) -> Scene:
-    """Render the room at ``width x height`` pixels (60 degree horizontal field)."""
-    cv = Canvas(width, height, FOV_DEG)
+def room_scene(width: int, height: int, fov_deg: float = FOV_DEG) -> Scene:
+    """Render the room at ``width x height`` pixels through a ``fov_deg``
+    horizontal field (default 60 degrees)."""
+    cv = Canvas(width, height, fov_deg)
     hx, hy = cv.half_tan
     wall = Rect.from_tan(Z_WALL, -hx * 1.2, hy * 1.2, hx * 1.2, -hy * 1.2)
     cv.surface("wall", wall, fn=_wall_fn, ss=1, description=f"back wall at {Z_WALL:g} m")
@@ -258,7 +262,7 @@ def room_scene(width: int, height: int) -> Scene:
     _page(cv)
     _phone(cv)
     desc = (
-        f"Room seen by a pinhole eye, horizontal fov {FOV_DEG:g} deg, pixel pitch "
+        f"Room seen by a pinhole eye, horizontal fov {fov_deg:g} deg, pixel pitch "
         f"{cv.pixel_arcmin:.3f} arcmin. Back wall at {Z_WALL:g} m with a Sloan chart "
         f"({board.w_m * 100:.0f} x {board.h_m * 100:.0f} cm board, centre 4 deg up), a "
         f"{window}, a picture; a sideboard with books and a vase at {Z_SIDEBOARD:g} m; a table "
