@@ -93,8 +93,7 @@ def overhead(rep: Report, work: Path, width: int, repeat: int) -> dict:
             for f in focus:
                 acc, _ = patient.wavefront.accommodation_for(f, patient.accommodation_max_d, channels="rgb")
                 result = render(scene.image, scene.depth_m, patient.wavefront, fov_deg=scene.fov_deg,
-                                accommodation=acc, quality="draft", psf_cache=cache,
-                                generator=torch.Generator().manual_seed(0))
+                                accommodation=acc, quality="draft", psf_cache=cache)
                 write_image(out / f"{e}_{f:g}.png", result.image[0], bits=8)
 
     times = {"job": [], "loop": []}

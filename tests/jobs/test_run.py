@@ -162,7 +162,7 @@ def test_camera_focus_renders_as_the_camera_focused_there(write_job, tmp_path, r
     got = read_image(out / records(out)[0]["outputs"][0]["path"]).pixels
     scene = load_scene("builtin:dof", width=64)
     want = render(scene.image, scene.depth_m, ThinLens(50, 2.0, 1.5), fov_deg=scene.fov_deg,
-                  quality="draft", channels="mono", generator=torch.Generator().manual_seed(0)).image[0]
+                  quality="draft", channels="mono").image[0]  # seed 0: render()'s default sampling
     assert torch.allclose(got, want, atol=1e-5)
     # and not the unfocused image: the check can fail
     far = render(scene.image, scene.depth_m, ThinLens(50, 2.0, math.inf), fov_deg=scene.fov_deg,

@@ -138,9 +138,12 @@ def _render_args(task: Task, scene, accommodation: float) -> dict:
     import torch
 
     r = task.render
+    # Seed 0 is render()'s own sampling (no generator), so that a job's default
+    # render is the one `vrtorch render` and `vrtorch.render` make.
+    generator = None if r["seed"] == 0 else torch.Generator().manual_seed(r["seed"])
     return dict(fov_deg=scene.fov_deg, accommodation=accommodation, layer_spacing=r["layer_spacing"],
                 method=r["method"], channels=r["channels"], quality=r["quality"],
-                assignment=r["assignment"], generator=torch.Generator().manual_seed(r["seed"]))
+                assignment=r["assignment"], generator=generator)
 
 
 def plan_task(task: Task, scenes: Scenes | None = None):

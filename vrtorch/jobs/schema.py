@@ -237,7 +237,7 @@ class RenderSpec(ConfigModel):
     channels: Optional[Literal["mono", "rgb"]] = None  # default: rgb for eyes on colour scenes
     assignment: Literal["soft", "hard"] = "soft"
     layer_spacing: Optional[bounded(1e-4, 10.0, "D")] = None
-    seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = 0  # ray sampling
+    seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = 0  # ray sampling; 0 is render()'s default
 
 
 def _template(text: str) -> str:
