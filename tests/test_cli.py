@@ -105,6 +105,42 @@ def test_render_image_file_with_depth_map(tmp_path):
     assert img.bits == 16  # output bit depth follows the input
 
 
+def test_render_writes_what_the_same_job_writes(tmp_path, capsys):
+    """`vrtorch render` is the one-scene shortcut of `vrtorch run`: the same eye
+    (pupil, focus) and camera give the same bytes through both."""
+    args = ["--width", "64", "--patient", "builtin:myope-3d", "--pupil-mm", "4", "--camera", "50:2",
+            "--focus-m", "0.5", "--quality", "draft", "--no-cache"]
+    assert main(["render", *args, "-o", str(tmp_path / "render")]) == 0
+    job = {"name": "same", "scenes": [{"builtin": "room", "width": 64}], "eyes": [{"builtin": "myope-3d"}],
+           "cameras": [{"focal_mm": 50, "f_number": 2}], "pupils_mm": [4], "focus": {"distances_m": [0.5]},
+           "render": {"quality": "draft"}, "output": {"name": "{scene}_{optics}"}}
+    (tmp_path / "job.yaml").write_text(yaml.safe_dump(job))
+    assert main(["run", str(tmp_path / "job.yaml"), "-o", str(tmp_path / "run"), "--quiet", "--no-cache"]) == 0
+    for name in ("room_myope-3d.png", "room_camera-50mm-f2.png"):
+        assert (tmp_path / "render" / name).read_bytes() == (tmp_path / "run" / name).read_bytes(), name
+    # and the shortcut keeps no manifest: its folder holds the images and the sheet only
+    assert sorted(p.name for p in (tmp_path / "render").iterdir()) == \
+        ["comparison.png", "room_camera-50mm-f2.png", "room_myope-3d.png"]
+
+
+def test_render_accommodation_and_field_of_view_of_a_builtin_scene(tmp_path, capsys):
+    """--accommodation (no --focus-m) is the eye's accommodation, as render()'s; --fov-deg
+    sets a built-in scene's field (here the seed's 46 degree room)."""
+    from vrtorch import render
+    from vrtorch.io.images import write_image
+    from vrtorch.scenes import get_scene
+
+    assert main(["render", "--width", "64", "--fov-deg", "46", "--patient", "builtin:emmetrope",
+                 "--accommodation", "1.5", "--quality", "draft", "--no-cache", "-o", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    scene = get_scene("room", width=64, fov_deg=46)
+    assert f"at {scene.pixel_arcmin:.3f} arcmin/px" in out and "accommodation 1.5 D" in out
+    want = render(scene.image, scene.depth_m, load_patient("builtin:emmetrope").wavefront, fov_deg=46,
+                  accommodation=1.5, quality="draft").image[0]
+    write_image(tmp_path / "want.png", want, bits=8)
+    assert (tmp_path / "room_emmetrope.png").read_bytes() == (tmp_path / "want.png").read_bytes()
+
+
 def test_fit_sh_writes_a_loadable_patient(tmp_path):
     out = tmp_path / "measured.yaml"
     assert main(["fit-sh", "configs/shack_hartmann/spots.png", "--geometry",

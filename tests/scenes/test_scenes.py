@@ -101,6 +101,37 @@ def test_pixel_pitch(rendered):
     assert s.pixel_arcmin == pytest.approx(expected, rel=1e-12)
 
 
+@pytest.mark.parametrize("name", SCENES)
+def test_field_of_view_narrows_the_view_of_the_same_world(name):
+    """Objects keep their places in the world: at a narrower field every image
+    box scales about the centre by tan(default / 2) / tan(fov / 2), and the
+    pixel pitch follows the field."""
+    fov0 = scenes.default_fov_deg(name)
+    wide, narrow = get_scene(name, width=320), get_scene(name, width=320, fov_deg=fov0 * 0.8)
+    assert (wide.fov_deg, narrow.fov_deg) == (fov0, fov0 * 0.8)
+    assert narrow.pixel_arcmin == pytest.approx(
+        2 * math.tan(math.radians(fov0 * 0.4)) / 320 * 180 / math.pi * 60, rel=1e-12)
+    zoom = math.tan(math.radians(fov0 / 2)) / math.tan(math.radians(fov0 * 0.4))
+    board = "chart" if name != "dof" else "card0"
+    centre = np.array([wide.width / 2, wide.height / 2] * 2)
+    assert np.allclose((np.array(narrow.object(board).box_px) - centre),
+                       (np.array(wide.object(board).box_px) - centre) * zoom, rtol=1e-9, atol=1e-9)
+    assert f"fov {fov0 * 0.8:.2f}" in narrow.description or f"fov {fov0 * 0.8:g}" in narrow.description
+
+
+def test_room_defaults_to_60_degrees_and_takes_the_seeds_46():
+    assert scenes.default_fov_deg("room") == 60.0 == get_scene("room", width=64).fov_deg
+    s = get_scene("room", width=320, fov_deg=46)
+    assert s.fov_deg == 46.0 and "horizontal fov 46 deg" in s.description
+    assert (_interior(s, "chart") == 6.0).all() and (_interior(s, "page") == torch.tensor(0.4)).all()
+
+
+@pytest.mark.parametrize("fov", [0, -5, 180, math.nan, math.inf])
+def test_invalid_field_of_view(fov):
+    with pytest.raises(ArgumentError, match=r"scene fov_deg: expected a value in \(0, 179\] degrees"):
+        get_scene("room", width=64, fov_deg=fov)
+
+
 # -- exact depths -------------------------------------------------------------
 def test_room_depths(rendered):
     s = rendered["room"]

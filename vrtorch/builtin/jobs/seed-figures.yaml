@@ -1,12 +1,13 @@
 # The seed's figures as one job: the room through a keratoconic eye, an eye
 # before and after LASIK, and an aberration-free eye, at a 5.7 mm pupil (the
 # keratoconus coefficients were measured over 5 mm, so it renders at 5 mm).
-# The built-in room's field is 60 degrees (the seed's was 46).
+# The room is seen through the seed's 46 degree field (the built-in default is 60).
 # An explicit task list: each task names a scene and an eye from the lists.
 name: seed-figures
 scenes:
   - builtin: room
     width: 960
+    fov_deg: 46
 eyes:
   - builtin: keratoconus
   - {name: pre-lasik, builtin: myope-3d}
