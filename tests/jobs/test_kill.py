@@ -19,9 +19,9 @@ def _job(tiny_job):
                     focus={"distances_m": ["inf", 1.0]}, render={"quality": "default"})  # 12 tasks
 
 
-def _start(path, out):
-    return subprocess.Popen([sys.executable, "-m", "vrtorch", "run", str(path), "-o", str(out), "--quiet"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+def _start(path, out, *extra):
+    return subprocess.Popen([sys.executable, "-m", "vrtorch", "run", str(path), "-o", str(out), "--quiet", *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
                             env={**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"})
 
 
@@ -64,17 +64,29 @@ def test_sigkill_at_random_moments_then_rerun(write_job, tiny_job, tmp_path, rec
 
 
 @pytest.mark.slow
-def test_sigint_stops_after_the_current_task(write_job, tiny_job, tmp_path, records):
+@pytest.mark.parametrize("executor", ["local", "ray"])
+def test_sigint_stops_after_the_current_task(write_job, tiny_job, tmp_path, records, executor):
+    """SIGINT to the whole process group (a terminal's Ctrl-C reaches the Ray workers
+    too): every process finishes its current task and stops; what is recorded is
+    complete, and a rerun renders exactly the rest."""
+    sets, ray = [], []
+    if executor == "ray":
+        pytest.importorskip("ray")
+        # two Ray tasks of 6; 256 px tasks (about 0.2 s) outlast the stop flag's round trip
+        sets, ray = ["--set", "scenes.0.width=256"], ["--executor", "ray", "--workers", "2"]
     path, out = write_job(_job(tiny_job)), tmp_path / "out"
-    proc = _start(path, out)
+    proc = _start(path, out, *sets, *ray)
     while not records(out) and proc.poll() is None:
         time.sleep(0.01)
-    proc.send_signal(signal.SIGINT)
+    os.killpg(proc.pid, signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
     assert "stopping after the current task" in stderr and "interrupted" in stdout
+    assert "crashed" not in stdout  # no Ray task was killed by the signal
     done = records(out)
     assert 1 <= len(done) < 12
     assert all(file_sha256(out / r["outputs"][0]["path"]) == r["outputs"][0]["sha256"] for r in done)
-    assert main(["run", str(path), "-o", str(out), "--quiet"]) == 0
-    assert len(records(out)) == 12
+    assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]  # no partial output
+    assert main(["run", str(path), "-o", str(out), "--quiet", *sets]) == 0  # the rest, here
+    after = records(out)
+    assert len(after) == 12 and Counter(r["key"] for r in after).most_common(1)[0][1] == 1
