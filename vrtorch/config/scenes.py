@@ -21,9 +21,9 @@ def load_scene(spec: str | os.PathLike, *, depth: str | os.PathLike | None = Non
     """A scene to render.
 
     ``spec`` is ``builtin:NAME`` (procedural, exact depth; ``width``/``height``
-    set its size, ``fov_deg`` its field of view, default the scene's), a scene ``.yaml`` (image, depth and field of view, paths
-    relative to the file), or an image file, which then needs ``depth`` (a
-    depth map file) and ``fov_deg``.
+    set its size, ``fov_deg`` its field of view, default the scene's), a scene
+    ``.yaml`` (image, depth and field of view, paths relative to the file), or
+    an image file, which then needs ``depth`` (a depth map file) and ``fov_deg``.
 
     >>> load_scene("builtin:room", width=160).image.shape
     torch.Size([1, 3, 90, 160])

@@ -230,14 +230,16 @@ class FocusSpec(ConfigModel):
 # ---------------------------------------------------------------- settings and outputs
 
 class RenderSpec(ConfigModel):
-    """Settings of every render (as :func:`vrtorch.render`'s arguments)."""
+    """Settings of every render (as :func:`vrtorch.render`'s arguments).
+    ``seed`` seeds the ray sampling; 0 is :func:`vrtorch.render`'s own
+    sampling, so a job's default render is the one ``vrtorch render`` makes."""
 
     quality: Literal["draft", "default", "high"] = "default"
     method: Literal["rays", "wave"] = "rays"
     channels: Optional[Literal["mono", "rgb"]] = None  # default: rgb for eyes on colour scenes
     assignment: Literal["soft", "hard"] = "soft"
     layer_spacing: Optional[bounded(1e-4, 10.0, "D")] = None
-    seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = 0  # ray sampling; 0 is render()'s default
+    seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = 0  # ray sampling
 
 
 def _template(text: str) -> str:
