@@ -309,9 +309,10 @@ class _RayStop:
 
 
 def _ray_share(tasks: list[Task], folder: str, manifest_path: str, threads: int,
-               cache_dir, stop) -> list[dict]:
+               cache_dir, stop) -> tuple[bool, list[dict]]:
     """One Ray task: a share of the job's tasks, with its own PSF cache and manifest
-    file, stopping after its current task once the ``stop`` actor is set."""
+    file, stopping after its current task once the ``stop`` actor is set; (all
+    rendered, the records in brief)."""
     import ray
     import torch
 
@@ -319,10 +320,10 @@ def _ray_share(tasks: list[Task], folder: str, manifest_path: str, threads: int,
 
     torch.set_num_threads(threads)
     records: list[dict] = []
-    run_tasks(tasks, Path(folder), Manifest(manifest_path), PSFCache(folder=cache_dir),
-              should_stop=lambda: ray.get(stop.is_set.remote()),
-              on_record=lambda r, _: records.append(_brief(r)))
-    return records
+    finished = run_tasks(tasks, Path(folder), Manifest(manifest_path), PSFCache(folder=cache_dir),
+                         should_stop=lambda: ray.get(stop.is_set.remote()),
+                         on_record=lambda r, _: records.append(_brief(r)))
+    return finished, records
 
 
 def _run_ray(job: Job, todo: list[Task], shard, workers: int, on_record,
@@ -347,18 +348,21 @@ def _run_ray(job: Job, todo: list[Task], shard, workers: int, on_record,
         remote = ray.remote(num_cpus=threads, max_retries=0)(_ray_share)
         pending = [remote.remote(share, str(job.folder), str(job.folder / manifest_name(shard, f"r{k}")),
                                  threads, cache_dir, stop) for k, share in enumerate(shares)]
-        crashed = []
-        with _StopFlag(SimpleNamespace(set=stop.set.remote)) as flag:
+        crashed, finished = [], True
+        with _StopFlag(SimpleNamespace(set=stop.set.remote)):
             while pending:
                 # a timeout, so that a Ctrl-C is handled within a second whatever Ray does
                 done, pending = ray.wait(pending, num_returns=1, timeout=1.0)
                 for ref in done:
                     try:
-                        for record in ray.get(ref):
-                            on_record(record)
+                        all_rendered, records = ray.get(ref)
                     except ray.exceptions.RayError as e:  # a node or worker died; its tasks are left
                         crashed.append(f"a Ray task ({type(e).__name__})")
-        return not flag.is_set(), crashed
+                        continue
+                    finished = finished and all_rendered
+                    for record in records:
+                        on_record(record)
+        return finished, crashed
     finally:
         if started:
             ray.shutdown()
