@@ -432,6 +432,7 @@ def run_job(job: Job, *, shard: tuple[int, int] | None = None, workers: int = 1,
     from tqdm import tqdm
 
     from vrtorch.errors import check_choice
+    from vrtorch.psf import PSFCache
 
     check_choice("--executor", executor, ("local", "ray"))
     top = cpu_cores() if executor == "local" else 10_000
@@ -465,8 +466,6 @@ def run_job(job: Job, *, shard: tuple[int, int] | None = None, workers: int = 1,
     if executor == "ray" and todo:
         finished, summary.crashed = _run_ray(job, todo, shard, workers, on_record, ray_address, cache_dir)
     elif workers == 1 or len(todo) < 2:
-        from vrtorch.psf import PSFCache
-
         with _StopFlag() as stop:
             finished = run_tasks(todo, job.folder, Manifest(job.folder / manifest_name(shard)),
                                  PSFCache(folder=cache_dir), should_stop=stop.is_set,
