@@ -68,7 +68,7 @@ def best(fn, repeat: int) -> float:
 
 def images(crop: int) -> list[torch.Tensor]:
     """Photograph-like inputs: the built-in scenes, larger than the crop."""
-    return [get_scene(name, width=crop + 64).image[0] for name in ("room", "dof")]
+    return [get_scene(name, width=crop + 64, height=crop + 64).image[0] for name in ("room", "dof")]
 
 
 def tilted_depth(B: int, size: int) -> torch.Tensor:

@@ -154,7 +154,7 @@ class AberrationDataset(Dataset):
         from vrtorch.psf.request import PSFRequest
         from vrtorch.rendering import render
         from vrtorch.rendering.inputs import proximity_map
-        from vrtorch.rendering.plan import psf_settings
+        from vrtorch.rendering.plan import adapt_rays, psf_settings
         from vrtorch.rendering.settings import QUALITY
 
         samples = [self.eye(i) for i in indices]
@@ -177,9 +177,10 @@ class AberrationDataset(Dataset):
         # can differ from P in the last bit), so the plane lies exactly on its slice.
         planes = [float(proximity_map(d[:, :1, :1])) for d in depths]
         kw = {k: v for k, v in self.render_kw.items() if k != "quality"}
-        requests = [PSFRequest.of(s.wavefront, [p], self.pixel_arcmin,
-                                  accommodation=s.accommodation, dtype=dtype,
-                                  **psf_settings(s.wavefront, C, quality=self.render_kw["quality"], **kw))
+        quality = self.render_kw["quality"]
+        requests = [adapt_rays(PSFRequest.of(s.wavefront, [p], self.pixel_arcmin,
+                                             accommodation=s.accommodation, dtype=dtype,
+                                             **psf_settings(s.wavefront, C, quality=quality, **kw)), quality)
                     for s, p in zip(samples, planes)]
         stacks = self.cache.get_many(requests)
         result = render(torch.stack(crops), torch.stack(depths), stacks, fov_deg=self.fov_deg,

@@ -212,7 +212,7 @@ def _splat(a: Tensor, b: Tensor, group: Tensor, weight: Tensor | None, n: int, d
     hist = torch.zeros(4, D * L * side * side, dtype=dtype, device=device)
     # Rays can leave the grid only if it is smaller than their extent (linear in
     # defocus: the extreme depths bound it); skip the mask otherwise.
-    extent = max(float((a - d * b).abs().max()) for d in (float(defocus.min()), float(defocus.max())))
+    extent = max(float((a - d * b).detach().abs().max()) for d in (float(defocus.min()), float(defocus.max())))
     masked = extent > centre - 1e-3
     # Pixel indices are built in floating point (exact below 2^mantissa), one cast to int64.
     idx_dtype = dtype if D * L * side * side < 1 / torch.finfo(dtype).eps else torch.float64
