@@ -269,6 +269,20 @@ def cmd_run(args) -> int:
     return summary.exit_code
 
 
+def cmd_dataset(args) -> int:
+    from vrtorch.data.dataset_job import load_dataset_job, run_dataset, sample_table
+    from vrtorch.jobs.tasks import parse_shard, shard_tasks
+
+    shard = parse_shard(args.shard) if args.shard else None
+    job = load_dataset_job(args.job, args.set or (), args.out)
+    if args.dry_run:
+        print(sample_table(job, shard_tasks(job.samples, shard), estimate=True))
+        return 0
+    summary = run_dataset(job, shard=shard, workers=args.workers, quiet=args.quiet)
+    print(summary.table(len(shard_tasks(job.samples, shard))))
+    return summary.exit_code
+
+
 def _job_arguments(p) -> None:
     p.add_argument("job", help="job YAML, or builtin:NAME (vrtorch/builtin/jobs)")
     p.add_argument("--set", action="append", metavar="KEY.PATH=VALUE",
@@ -370,6 +384,15 @@ def build_parser() -> argparse.ArgumentParser:
                         "$VRTORCH_CACHE_DIR, else $XDG_CACHE_HOME/vrtorch or ~/.cache/vrtorch)")
     j.add_argument("--no-cache", action="store_true", help="keep PSFs in memory only, for this run")
     j.set_defaults(run=cmd_run)
+
+    d = sub.add_parser("dataset", help="write sharp and aberrated training pairs (a dataset job file), "
+                                       "resumably (docs/training_data.md)")
+    _job_arguments(d)
+    d.add_argument("--dry-run", action="store_true",
+                   help="print the first samples, the counts and an estimate; render nothing")
+    d.add_argument("--workers", type=_integer, default=1,
+                   help="local worker processes (threads split so that workers x threads <= cores)")
+    d.set_defaults(run=cmd_dataset)
 
     v = sub.add_parser("validate", help="check a job file and print its tasks; render nothing")
     _job_arguments(v)

@@ -1,9 +1,10 @@
 """Pairs of sharp and aberrated images for training, rendered on the fly.
 
 ``AberrationDataset`` is a map-style torch dataset: item ``k`` crops image
-``k mod N`` at a place drawn from ``sample_seed(seed, k)``, draws eye ``k``
-from an ``EyeSampler`` (or eye ``k mod eyes`` of a fixed pool) and renders the
-crop through it. Everything random comes from that one seed, so an item is the
+``k mod N`` (and its depth map, if it has one) at a place drawn from
+``sample_seed(seed, k)``, draws eye ``k`` from an ``EyeSampler`` (or eye
+``k mod eyes`` of a fixed pool) and renders the crop through it. An image
+without a depth map is placed on a plane (``vrtorch.data.planes``). Everything random comes from that one seed, so an item is the
 same alone, in order, shuffled, and in any DataLoader worker; batching and the
 number of workers change nothing. Each worker holds its own PSF cache (the
 dataset's, copied into the worker when it starts): with a pool of eyes, a
@@ -19,7 +20,8 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset, IterableDataset, get_worker_info
 
-from vrtorch.data.eyes import EyeSample, EyeSampler
+from vrtorch.data.eyes import EyeSample, EyeSampler, _range
+from vrtorch.data.planes import plane_depth, tilted_plane_depth
 from vrtorch.errors import ArgumentError, ShapeError, as_integer, check_choice, check_integer
 from vrtorch.psf.cache import PSFCache
 from vrtorch.psf.stack import ARCMIN_RAD
@@ -48,6 +50,20 @@ def _images(source) -> list:
     return items
 
 
+def _depths(depths, n: int) -> list:
+    """``depths`` as a list of ``n`` entries: None (no map), a path or a
+    (1, H, W) tensor of metres."""
+    if depths is None:
+        return [None] * n
+    items = list(depths)
+    if len(items) != n:
+        raise ArgumentError(f"depths: expected one entry per image ({n}), got {len(items)}")
+    for i, item in enumerate(items):
+        if isinstance(item, Tensor) and (item.ndim != 3 or item.shape[0] != 1):
+            raise ShapeError(f"depths[{i}]", "(1, H, W) metres", item.shape)
+    return items
+
+
 def _fit(psf: Tensor, size: int) -> Tensor:
     """``psf`` (C, n, n), n odd, centred in (C, size, size): zero-padded or cropped."""
     d = (size - psf.shape[-1]) // 2
@@ -69,23 +85,35 @@ class AberrationDataset(Dataset):
         eyes: an ``EyeSampler`` (default: Thibos 2002, seed 0).
         pool: None draws a new eye per item; an int ``P`` uses eye ``k mod P``
             (PSFs then repeat and the worker's cache serves them).
-        depth: ``"plane"``: each crop on a fronto-parallel plane at the
-            sample's proximity. (Images with depth maps: use ``render``.)
+        depths: depth maps aligned with ``images`` (for a folder: its sorted
+            files), each None (that image is placed on a plane), a path
+            (read with ``depth_kind`` and ``depth_scale_m``, as
+            ``vrtorch.io.depth.read_depth``) or a (1, H, W) tensor of metres.
+            A map is cropped with its image.
+        depth: where images without a map go: ``"plane"``, a fronto-parallel
+            plane at the sample's proximity; ``"tilted"``, a plane whose
+            proximity is the sample's at the crop's centre and changes by a
+            span drawn from ``tilt_d`` (D) across the crop, along a drawn
+            direction (``vrtorch.data.planes``).
         channels, method, quality: passed to ``render``.
-        return_psf: add ``psf``, the PSF at the plane's proximity with the
-            render's settings, centred in ``psf_size`` x ``psf_size`` pixels
+        return_psf: add ``psf``, the PSF at the crop's median proximity
+            (the plane's, for a fronto-parallel plane) with the render's settings, centred in ``psf_size`` x ``psf_size`` pixels
             (zero-padded, or cropped: then its sum is below 1), so that items
             batch.
         cache_bytes: memory budget of each worker's PSF cache.
 
     Items are dicts: ``sharp`` and ``aberrated`` (C, crop, crop), ``depth``
     (1, crop, crop) metres, ``coefficients`` (µm, OSA/ANSI), ``pupil_mm``,
-    ``accommodation`` and ``proximity`` (D), ``index``, ``seed`` (and ``psf``).
+    ``accommodation`` and ``proximity`` (D: the sampler's plane proximity),
+    ``median_proximity`` (D, of the crop's depth), ``index``, ``seed`` (and
+    ``psf``).
     """
 
     def __init__(self, images, *, length: int | None = None, crop: int = 128,
                  pixel_arcmin: float = 1.0, eyes: EyeSampler | None = None, pool: int | None = None,
-                 depth: str = "plane", channels: str | None = None, method: str = "rays",
+                 depths=None, depth_kind: str = "metres", depth_scale_m: float | None = None,
+                 depth: str = "plane", tilt_d: tuple[float, float] = (0.0, 2.0),
+                 channels: str | None = None, method: str = "rays",
                  quality: str = "draft", return_psf: bool = False, psf_size: int = 63,
                  cache_bytes: int = 256 << 20):
         self.images: Sequence = _images(images)
@@ -94,7 +122,11 @@ class AberrationDataset(Dataset):
         if not (math.isfinite(pixel_arcmin) and 0.01 <= pixel_arcmin <= 60):
             raise ArgumentError(f"pixel_arcmin: expected 0.01..60, got {pixel_arcmin!r}")
         pool = None if pool is None else check_integer("pool", pool, 1)
-        check_choice("depth", depth, ("plane",))
+        check_choice("depth", depth, ("plane", "tilted"))
+        check_choice("depth_kind", depth_kind, ("metres", "diopters"))
+        self.depths = _depths(depths, len(self.images))
+        self.depth, self.tilt_d = depth, _range("tilt_d", tilt_d, 0.0, 20.0)
+        self.depth_read = dict(kind=depth_kind, scale_m=depth_scale_m)
         self.psf_size = check_integer("psf_size", psf_size, 1)
         if self.psf_size % 2 == 0:
             raise ArgumentError(f"psf_size: expected an odd integer >= 1, got {psf_size!r}")
@@ -113,15 +145,23 @@ class AberrationDataset(Dataset):
         """The eye of item ``index`` (its sample index is ``index mod pool``)."""
         return self.eyes(index if self.pool is None else index % self.pool)
 
-    def _image(self, index: int) -> Tensor:
+    def _image(self, index: int) -> tuple[Tensor, Tensor | None]:
+        """Image ``index mod N`` and its depth map (or None)."""
+        from vrtorch.io.depth import read_depth
         from vrtorch.io.images import read_image
 
-        item = self.images[index % len(self.images)]
+        i = index % len(self.images)
+        item, depth = self.images[i], self.depths[i]
         pixels = item if isinstance(item, Tensor) else read_image(item, finite=True).pixels
         if min(pixels.shape[-2:]) < self.crop:
-            raise ShapeError(f"images[{index % len(self.images)}] (smaller than crop {self.crop})",
+            raise ShapeError(f"images[{i}] (smaller than crop {self.crop})",
                              f"(C, >= {self.crop}, >= {self.crop})", pixels.shape)
-        return pixels
+        if depth is not None and not isinstance(depth, Tensor):
+            depth = read_depth(depth, **self.depth_read)
+        if depth is not None and depth.shape[-2:] != pixels.shape[-2:]:
+            raise ShapeError(f"depths[{i}] (the size of images[{i}])",
+                             f"(1, {pixels.shape[-2]}, {pixels.shape[-1]})", depth.shape)
+        return pixels, depth
 
     def __getitem__(self, index: int) -> dict:
         i = as_integer(index)
@@ -129,29 +169,45 @@ class AberrationDataset(Dataset):
             raise IndexError(f"index {index!r} out of range 0..{self.length - 1}")
         return self.item(i)
 
+    def prepare(self, index: int) -> tuple[EyeSample, Tensor, Tensor]:
+        """Item ``index``'s eye, sharp crop (C, crop, crop) and its depth
+        (1, crop, crop) metres: all but the render."""
+        sample = self.eye(index)
+        g = torch.Generator().manual_seed(sample.seed)
+        pixels, depth_map = self._image(index)
+        H, W = pixels.shape[-2:]
+        y = int(torch.randint(H - self.crop + 1, (), generator=g))
+        x = int(torch.randint(W - self.crop + 1, (), generator=g))
+        sharp = pixels[..., y:y + self.crop, x:x + self.crop].contiguous()
+        if depth_map is not None:
+            depth = depth_map[..., y:y + self.crop, x:x + self.crop].to(sharp.dtype).contiguous()
+        elif self.depth == "tilted":  # drawn after the crop: plane items keep their draws
+            u = torch.rand(2, generator=g, dtype=torch.float64).tolist()
+            span = self.tilt_d[0] + (self.tilt_d[1] - self.tilt_d[0]) * u[0]
+            depth, _ = tilted_plane_depth(self.crop, sample.proximity, span, 2 * math.pi * u[1],
+                                          dtype=sharp.dtype)
+        else:
+            depth = plane_depth(self.crop, sample.proximity, dtype=sharp.dtype)
+        return sample, sharp, depth
+
     def item(self, index: int) -> dict:
         """Item ``index``, any integer >= 0 (beyond ``length`` the images cycle
         and the eyes go on): what ``AberrationStream`` yields."""
         from vrtorch.rendering import render
 
-        sample = self.eye(index)
-        g = torch.Generator().manual_seed(sample.seed)
-        pixels = self._image(index)
-        H, W = pixels.shape[-2:]
-        y = int(torch.randint(H - self.crop + 1, (), generator=g))
-        x = int(torch.randint(W - self.crop + 1, (), generator=g))
-        sharp = pixels[..., y:y + self.crop, x:x + self.crop].contiguous()
-        z = math.inf if sample.proximity == 0 else 1 / sample.proximity
-        depth = torch.full((1, self.crop, self.crop), z, dtype=sharp.dtype)
+        sample, sharp, depth = self.prepare(index)
+        # median proximity, D (1 / inf = 0); a plane's own, exactly (its PSF key)
+        on_plane = self.depth == "plane" and self.depths[index % len(self.images)] is None
+        median = sample.proximity if on_plane else float((1 / depth.double()).median())
         result = render(sharp[None], depth[None], sample.wavefront, fov_deg=self.fov_deg,
                         accommodation=sample.accommodation, psf_cache=self.cache,
                         **self.render_kw)
         item = {"sharp": sharp, "aberrated": result.image[0], "depth": depth,
                 "coefficients": sample.wavefront.coefficients, "pupil_mm": sample.wavefront.pupil_mm,
                 "accommodation": sample.accommodation, "proximity": sample.proximity,
-                "index": index, "seed": sample.seed}
-        if self.return_psf:  # the render's PSF settings, at the plane itself (not its layers)
-            request = result.report.plan.psf_request.with_proximities([sample.proximity])
+                "median_proximity": median, "index": index, "seed": sample.seed}
+        if self.return_psf:  # the render's PSF settings, at the median itself (not its layers)
+            request = result.report.plan.psf_request.with_proximities([median])
             item["psf"] = _fit(self.cache.get(request).psf[0], self.psf_size)
         return item
 

@@ -1,0 +1,479 @@
+"""``vrtorch dataset JOB.yaml``: pairs of sharp and aberrated crops written to
+disk, resumable and sharded through the batch-job manifest.
+
+A dataset job (:class:`~vrtorch.data.dataset_schema.DatasetJobConfig`) is read
+like a batch job (``--set`` overrides, errors naming the file, line and key
+path, every input checked before anything is written) and becomes ``count``
+samples. Sample ``k`` is item ``k`` of an :class:`AberrationDataset` built
+from the job: its eye, crop place and plane come from ``sample_seed(seed, k)``
+alone, so it is the same bytes whichever process, worker or shard renders it,
+and alone or in the full run.
+
+Each sample is one task of the batch-job manifest (``vrtorch.jobs.manifest``):
+its files are written atomically, then a ``done`` record with their hashes
+and its metadata row; a rerun skips exactly the samples the manifest proves
+done. Shards are contiguous index ranges (``shard_tasks``); ``--workers N``
+deals the samples left to N processes, each with its own PSF cache and
+manifest file. When every sample is proven done, a run writes
+``metadata.jsonl`` (Hugging Face imagefolder) from the records, and each
+WebDataset tar whose samples are all done, recorded in the manifest like a
+job's previews, so a rerun writes none twice.
+"""
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import math
+import os
+import signal
+import socket
+import sys
+import tarfile
+import time
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+
+from vrtorch._version import __version__
+from vrtorch.data.dataset_schema import DatasetJobConfig
+from vrtorch.errors import ArgumentError
+from vrtorch.jobs.manifest import Manifest, completed, file_sha256, read_records, versions
+
+__all__ = ["DatasetJob", "Sample", "load_dataset_job", "run_dataset", "sample_table",
+           "write_metadata", "write_shards"]
+
+SUFFIX = ".png"
+METADATA = "metadata.jsonl"
+
+
+@dataclass(frozen=True)
+class Sample:
+    """Sample ``index`` of a dataset job: its image (and depth map), the files it
+    writes and its manifest key (a hash of all that decides those files)."""
+
+    index: int
+    image: str
+    depth: str | None
+    key: str
+
+    @property
+    def name(self) -> str:
+        return f"{self.index:06d}"
+
+
+@dataclass(frozen=True)
+class DatasetJob:
+    """A validated dataset job: its config, source, output folder, images (sorted)
+    with their depth maps (or None), and every input file's SHA-256."""
+
+    config: DatasetJobConfig
+    source: str
+    folder: Path
+    images: tuple[str, ...]
+    depths: tuple[str | None, ...]
+    hashes: dict
+
+    @property
+    def name(self) -> str:
+        return self.config.name
+
+    def outputs(self, sample: Sample) -> list[str]:
+        """Relative paths of the files sample writes (aberrated first)."""
+        files = [f"aberrated/{sample.name}{SUFFIX}", f"sharp/{sample.name}{SUFFIX}"]
+        files += [f"{extra}/{sample.name}.npy" for extra in ("depth", "psf")
+                  if extra in self.config.output.extras]
+        return files
+
+    def sample(self, index: int) -> Sample:
+        i = index % len(self.images)
+        image, depth = self.images[i], self.depths[i]
+        ident = {"job": self._identity, "index": index, "image": self.hashes[image],
+                 "depth": None if depth is None else self.hashes[depth]}
+        key = hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()
+        return Sample(index, image, depth, key)
+
+    @property
+    def samples(self) -> list[Sample]:
+        return [self.sample(k) for k in range(self.config.count)]
+
+    @property
+    def _identity(self) -> dict:
+        """What every sample's files depend on besides its index and inputs
+        (not ``count``: more samples leave the first ones done)."""
+        c = self.config
+        return {"vrtorch": __version__, "seed": c.seed, "crop": c.crop, "depth": c.depth,
+                "tilt_d": c.tilt_d, "eyes": c.eyes.model_dump(), "render": c.render.model_dump(),
+                "images": {k: v for k, v in c.images.model_dump().items() if k not in ("folder", "glob")},
+                "n_images": len(self.images), "output": c.output.model_dump(exclude={"folder", "webdataset"})}
+
+    def dataset(self):
+        """The :class:`AberrationDataset` whose item ``k`` is sample ``k``."""
+        from vrtorch.data.dataset import AberrationDataset
+        from vrtorch.data.eyes import EyeSampler
+
+        c, e = self.config, self.config.eyes
+        eyes = EyeSampler(seed=c.seed, pupil_mm=tuple(e.pupil_mm), hoa_scale=e.hoa_scale,
+                          sphere=None if e.sphere is None else tuple(e.sphere),
+                          cylinder=None if e.cylinder is None else tuple(e.cylinder),
+                          axis=None if e.axis is None else tuple(e.axis),
+                          accommodation=tuple(e.accommodation), proximity=tuple(e.proximity))
+        return AberrationDataset(list(self.images), length=c.count, crop=c.crop,
+                                 pixel_arcmin=c.images.pixel_arcmin, eyes=eyes, pool=e.pool,
+                                 depths=list(self.depths), depth_kind=c.images.depth_kind,
+                                 depth_scale_m=c.images.depth_scale_m, depth=c.depth,
+                                 tilt_d=tuple(c.tilt_d), channels=c.render.channels,
+                                 method=c.render.method, quality=c.render.quality,
+                                 return_psf="psf" in c.output.extras, psf_size=c.output.psf_size)
+
+
+# ---------------------------------------------------------------- loading
+
+def load_dataset_job(spec: str | os.PathLike, overrides=(), out: str | os.PathLike | None = None) -> DatasetJob:
+    """Read, override and validate a dataset job file, and find its images.
+
+    Args:
+        spec: a dataset job YAML, or ``builtin:NAME`` (``vrtorch/builtin/jobs``).
+        overrides: ``"key.path=value"`` strings (``--set``), applied in order.
+        out: output folder replacing ``output.folder``.
+
+    Raises:
+        ConfigError: naming the file, line and key path: invalid keys or values,
+            no images, a missing depth map, an image smaller than the crop.
+    """
+    from vrtorch.config.loading import _load_yaml_with_lines, parse_model, resolve_config_path
+    from vrtorch.data.dataset import IMAGE_SUFFIXES
+    from vrtorch.io.names import safe_name
+    from vrtorch.jobs.tasks import _first_line, _Located, apply_override
+
+    path = resolve_config_path(spec, "jobs")
+    data, lines = _load_yaml_with_lines(path)
+    for text in overrides:
+        data = apply_override(data, text)
+        parts = tuple(text.split("=", 1)[0].strip().split("."))  # no longer on the file's line
+        lines = {k: v for k, v in lines.items() if k[:len(parts)] != parts}
+    try:
+        config = parse_model(DatasetJobConfig, data, path, lines=lines)
+    except Exception as e:
+        from vrtorch.errors import ConfigError
+
+        if isinstance(e, ConfigError):
+            raise _first_line(e) from None
+        raise
+    at = _Located(str(path), lines)
+    base, im = path.parent, config.images
+    if im.folder is not None:
+        where = base / im.folder
+        if not where.is_dir():
+            raise at.error(("images", "folder"), f"expected a folder, got {str(where)!r}")
+        images = sorted(p for p in where.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+        loc = ("images", "folder")
+    else:
+        images = sorted(p for p in base.glob(im.glob) if p.is_file())
+        loc = ("images", "glob")
+    if not images:
+        raise at.error(loc, f"expected {'/'.join(IMAGE_SUFFIXES)} files in {im.folder or im.glob!r} "
+                            f"(relative to {base}), found none")
+    depths: list[Path | None] = [None] * len(images)
+    if im.depth is not None:
+        try:
+            depths = [base / im.depth.format(stem=p.stem) for p in images]
+        except (KeyError, IndexError, ValueError):
+            raise at.error(("images", "depth"), f"expected a path template with {{stem}}, "
+                                                f"got {im.depth!r}") from None
+        missing = [d for d in depths if not d.is_file()]
+        if missing:
+            raise at.error(("images", "depth"), f"expected a depth map for every image, got none at "
+                                                f"{str(missing[0])!r} ({len(missing)} missing)")
+    for p in images:
+        w, h = _image_size(p)
+        if min(w, h) < config.crop:
+            raise at.error(("crop",), f"expected a crop <= every image's sides, got {config.crop} "
+                                      f"with {p} of {w}x{h} pixels")
+    files = [str(p) for p in images] + [str(d) for d in depths if d is not None]
+    folder = Path(out) if out is not None else Path(config.output.folder or f"out/{safe_name(config.name)}")
+    return DatasetJob(config=config, source=str(path), folder=folder, images=tuple(str(p) for p in images),
+                      depths=tuple(None if d is None else str(d) for d in depths),
+                      hashes={f: file_sha256(f) for f in files})
+
+
+def _image_size(path: Path) -> tuple[int, int]:
+    """(width, height) from the file's header."""
+    import OpenImageIO as oiio
+
+    from vrtorch.errors import ImageIOError
+
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        oiio.geterror()
+        raise ImageIOError(f"{path}: cannot open as an image")
+    try:
+        return inp.spec().width, inp.spec().height
+    finally:
+        inp.close()
+
+
+# ---------------------------------------------------------------- one sample
+
+def _write_npy(path: Path, array) -> None:
+    import numpy as np
+
+    from vrtorch.io.atomic import write_bytes
+
+    buffer = io.BytesIO()
+    np.save(buffer, np.ascontiguousarray(array, dtype=np.float32))
+    write_bytes(path, buffer.getvalue())
+
+
+def _row(job: DatasetJob, sample: Sample, item: dict, files: list[str]) -> dict:
+    """The sample's metadata.jsonl row: imagefolder's ``file_name`` (the aberrated
+    image, column ``image``) and ``sharp_file_name`` (column ``sharp``)."""
+    extras = job.config.output.extras
+    base = Path(job.source).parent
+    row = {"file_name": files[0], "sharp_file_name": files[1], "index": sample.index,
+           "seed": item["seed"], "source_image": os.path.relpath(sample.image, base),
+           "source_depth": None if sample.depth is None else os.path.relpath(sample.depth, base),
+           "pupil_mm": item["pupil_mm"], "accommodation_d": item["accommodation"],
+           "proximity_d": item["proximity"], "median_proximity_d": item["median_proximity"]}
+    for extra in ("depth", "psf"):
+        if extra in extras:
+            row[f"{extra}_file"] = f"{extra}/{sample.name}.npy"
+    if "coefficients" in extras:
+        row["coefficients_um"] = [float(c) for c in item["coefficients"].tolist()]
+    return row
+
+
+def render_sample(job: DatasetJob, dataset, sample: Sample) -> dict:
+    """Render sample ``sample.index`` through ``dataset`` (``job.dataset()``), write its
+    files atomically and return its ``done`` record (with its metadata row)."""
+    from vrtorch.io.images import write_image
+
+    t0 = time.perf_counter()
+    item = dataset.item(sample.index)
+    t1 = time.perf_counter()
+    files = job.outputs(sample)
+    bits = 16 if job.config.output.format == "png16" else 8
+    folder = job.folder
+    write_image(folder / files[0], item["aberrated"], bits=bits)
+    write_image(folder / files[1], item["sharp"], bits=bits)
+    for rel in files[2:]:
+        _write_npy(folder / rel, item["depth"][0] if rel.startswith("depth/") else item["psf"])
+    t2 = time.perf_counter()
+    return {"kind": "task", "status": "done", "key": sample.key, "index": sample.index,
+            "name": sample.name, "row": _row(job, sample, item, files), "versions": versions(),
+            "timings": {"render_s": round(t1 - t0, 4), "write_s": round(t2 - t1, 4)},
+            "outputs": [{"path": rel, "sha256": file_sha256(folder / rel),
+                         "bytes": (folder / rel).stat().st_size} for rel in files],
+            "host": socket.gethostname(), "pid": os.getpid(),
+            "finished_at": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+
+
+def run_samples(job: DatasetJob, samples: list[Sample], manifest_path: Path, *,
+                should_stop=lambda: False, on_record=lambda record: None) -> bool:
+    """Render ``samples`` in this process, one record each (a failure is recorded
+    and the run goes on). False if it stopped early (``should_stop()``)."""
+    from vrtorch.jobs.run import _failed
+
+    dataset, manifest = job.dataset(), Manifest(manifest_path)
+    for sample in samples:
+        if should_stop():
+            return False
+        try:
+            record = render_sample(job, dataset, sample)
+        except Exception as e:  # recorded; the job goes on
+            record = _failed(sample, e)
+        manifest.append(record)
+        on_record(record)
+    return True
+
+
+# ---------------------------------------------------------------- processes
+
+def _worker(job, samples, manifest_path, threads, stop, queue) -> None:
+    import torch
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop
+    torch.set_num_threads(threads)
+    try:
+        run_samples(job, samples, manifest_path, should_stop=stop.is_set,
+                    on_record=lambda r: queue.put({k: r.get(k, "") for k in ("status", "index", "name",
+                                                                               "error")}))
+    finally:
+        queue.put(None)
+
+
+def _run_processes(job: DatasetJob, todo: list[Sample], shard, workers: int, on_record) -> tuple[bool, list[str]]:
+    """Samples dealt round-robin to ``workers`` processes; (not interrupted, crashed workers)."""
+    import multiprocessing as mp
+
+    from vrtorch.jobs.run import _StopFlag, cpu_cores, manifest_name
+
+    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    stop, queue = ctx.Event(), ctx.Queue()
+    shares = [todo[w::workers] for w in range(min(workers, len(todo)))]
+    threads = max(1, cpu_cores() // len(shares))
+    procs = [ctx.Process(target=_worker, args=(job, share, job.folder / manifest_name(shard, f"w{k}"),
+                                               threads, stop, queue), daemon=True)
+             for k, share in enumerate(shares)]
+    with _StopFlag(stop):
+        for p in procs:
+            p.start()
+        running = len(procs)
+        while running:
+            try:
+                item = queue.get(timeout=1.0)
+            except Exception:  # queue.Empty: check that the workers live
+                if not any(p.is_alive() for p in procs) and queue.empty():
+                    break
+                continue
+            if item is None:
+                running -= 1
+            else:
+                on_record(item)
+        for p in procs:
+            p.join()
+    crashed = [f"worker {k} (exit status {p.exitcode})" for k, p in enumerate(procs) if p.exitcode != 0]
+    return not stop.is_set(), crashed
+
+
+def run_dataset(job: DatasetJob, *, shard: tuple[int, int] | None = None, workers: int = 1,
+                quiet: bool = False, log=None):
+    """Render the samples of ``job`` (or of one shard) that the manifest does not
+    prove done, then, if every sample of the job is done, write ``metadata.jsonl``
+    and the WebDataset shards. Returns a :class:`vrtorch.jobs.RunSummary`."""
+    from tqdm import tqdm
+
+    from vrtorch.jobs.run import RunSummary, _StopFlag, cpu_cores, manifest_name
+    from vrtorch.jobs.tasks import shard_tasks
+
+    if not 1 <= workers <= cpu_cores():
+        raise ArgumentError(f"--workers: expected 1..{cpu_cores()} (this machine's cores), got {workers}")
+    log = log or (lambda text: None if quiet else tqdm.write(text, file=sys.stdout))
+    t0 = time.perf_counter()
+    summary = RunSummary()
+    samples = shard_tasks(job.samples, shard)
+    proven = completed(job.folder)
+    todo = [s for s in samples if s.key not in proven]
+    summary.skipped = [s.index for s in samples if s.key in proven]
+    if summary.skipped:
+        log(f"{len(summary.skipped)} of {len(samples)} samples already done (manifest), skipped")
+    bar = tqdm(total=len(todo), desc=job.name, unit="pair", disable=quiet or None, file=sys.stderr)
+
+    def on_record(r):
+        if r["status"] == "done":
+            summary.done.append(r["index"])
+        else:
+            summary.failed.append((r["index"], r["name"], r.get("error", "")))
+            log(f"sample {r['index']}: failed: {r.get('error', '')}")
+        bar.update(1)
+
+    job.folder.mkdir(parents=True, exist_ok=True)
+    if workers == 1 or len(todo) < 2:
+        with _StopFlag() as stop:
+            finished = run_samples(job, todo, job.folder / manifest_name(shard),
+                                   should_stop=stop.is_set, on_record=on_record)
+    else:
+        finished, summary.crashed = _run_processes(job, todo, shard, workers, on_record)
+    bar.close()
+    summary.interrupted = not finished
+    if finished and not summary.crashed:
+        proven = completed(job.folder)
+        left = sum(1 for s in job.samples if s.key not in proven)
+        if left:
+            log(f"{METADATA}: written once all {job.config.count} samples are done ({left} left)")
+        else:
+            summary.previews = [write_metadata(job, proven)]
+        summary.previews += write_shards(job, proven, shard)
+    summary.seconds = time.perf_counter() - t0
+    return summary
+
+
+# ---------------------------------------------------------------- collections
+
+def write_metadata(job: DatasetJob, proven: dict) -> str:
+    """``metadata.jsonl`` from the records of every sample (all proven done), in
+    index order; the same bytes however the samples were run."""
+    from vrtorch.io.atomic import write_text
+
+    rows = [proven[s.key]["row"] for s in job.samples]
+    write_text(job.folder / METADATA,
+               "".join(json.dumps(r, sort_keys=True, allow_nan=False) + "\n" for r in rows))
+    return METADATA
+
+
+def _tar_member(tar: tarfile.TarFile, name: str, data: bytes) -> None:
+    info = tarfile.TarInfo(name)
+    info.size, info.mtime, info.mode = len(data), 0, 0o644  # the same bytes on every run
+    tar.addfile(info, io.BytesIO(data))
+
+
+def write_shards(job: DatasetJob, proven: dict, shard=None) -> list[str]:
+    """The WebDataset tars whose samples are all proven done and that no record
+    proves written already. Sample ``k``'s files go in as ``k.aberrated.png``,
+    ``k.sharp.png``, ``k.depth.npy``, ``k.psf.npy`` and ``k.json`` (its metadata
+    row). Each tar is written atomically, then recorded."""
+    from vrtorch.io.atomic import atomic_open
+    from vrtorch.jobs.run import manifest_name
+
+    spec = job.config.output.webdataset
+    if spec is None:
+        return []
+    n, count = spec.samples_per_shard, job.config.count
+    manifest, written = Manifest(job.folder / manifest_name(shard)), []
+    for s in range(math.ceil(count / n)):
+        members = [job.sample(k) for k in range(s * n, min(count, (s + 1) * n))]
+        if any(m.key not in proven for m in members):
+            continue
+        key = hashlib.sha256(f"webdataset:{','.join(m.key for m in members)}".encode()).hexdigest()
+        if key in proven:
+            continue
+        rel = f"shards/pairs-{s:06d}.tar"
+        with atomic_open(job.folder / rel) as f, tarfile.open(fileobj=f, mode="w", format=tarfile.USTAR_FORMAT) as tar:
+            for m in members:
+                for path in job.outputs(m):
+                    kind, suffix = path.split("/")[0], Path(path).suffix
+                    _tar_member(tar, f"{m.name}.{kind}{suffix}", (job.folder / path).read_bytes())
+                row = json.dumps(proven[m.key]["row"], sort_keys=True, allow_nan=False)
+                _tar_member(tar, f"{m.name}.json", row.encode())
+        manifest.append({"kind": "preview", "status": "done", "key": key, "name": rel,
+                         "samples": [m.index for m in members],
+                         "outputs": [{"path": rel, "sha256": file_sha256(job.folder / rel)}]})
+        written.append(rel)
+    return written
+
+
+# ---------------------------------------------------------------- tables
+
+def sample_table(job: DatasetJob, samples: list[Sample], *, rows: int = 20, estimate: bool = False) -> str:
+    """The first ``rows`` samples (number, state, eye, proximity, image, files),
+    the counts, and with ``estimate`` the render plan's estimate of sample 0 times
+    the samples left (a new eye per pair builds its PSFs: counted each time)."""
+    proven = completed(job.folder) if job.folder.is_dir() else {}
+    dataset = job.dataset()
+    lines = [f"{'sample':>7} {'state':>5} {'pupil':>7} {'sphere':>7} {'prox D':>6}  image -> files"]
+    for s in samples[:rows]:
+        eye = dataset.eye(s.index)
+        state = "done" if s.key in proven else "todo"
+        lines.append(f"{s.index:7d} {state:>5} {eye.wavefront.pupil_mm:5.2f}mm "
+                     f"{eye.wavefront.refraction().sphere:+7.2f} {eye.proximity:6.2f}  "
+                     f"{Path(s.image).name} -> {', '.join(job.outputs(s))}")
+    if len(samples) > rows:
+        lines.append(f"... {len(samples) - rows} more")
+    todo = sum(1 for s in samples if s.key not in proven)
+    lines.append(f"{len(samples)} samples ({len(samples) - todo} done, {todo} to render) from "
+                 f"{len(job.images)} images in {job.folder}")
+    if estimate and todo:
+        est = _estimate(dataset)
+        lines.append(f"estimate: {est.seconds * todo:.3g} s for {todo} pairs in one process "
+                     f"({est.seconds:.3g} s each), peak memory {est.peak_bytes / 2**20:.0f} MiB")
+    return "\n".join(lines)
+
+
+def _estimate(dataset):
+    """The render plan's estimate for sample 0 (its crop on its plane or map)."""
+    from vrtorch.rendering import plan_render
+
+    sample, sharp, depth = dataset.prepare(0)
+    plan = plan_render(sharp[None], depth[None], sample.wavefront, fov_deg=dataset.fov_deg,
+                       accommodation=sample.accommodation, **dataset.render_kw)
+    return plan.estimate()
