@@ -22,8 +22,11 @@ REDUCED = {  # job -> --set overrides that keep it small
 }
 
 
+DATASET_JOBS = {"training-pairs"}  # `vrtorch dataset` jobs: tests/data/test_dataset_job.py runs them
+
+
 def test_every_example_is_listed():
-    assert sorted(REDUCED) == builtin_names("jobs")
+    assert sorted(REDUCED) == sorted(set(builtin_names("jobs")) - DATASET_JOBS)
 
 
 @pytest.mark.parametrize("name", sorted(REDUCED))
