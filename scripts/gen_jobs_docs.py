@@ -75,8 +75,8 @@ def _default(name: str, p: dict, required: set[str]) -> str:
     return f"`{d}`" if not isinstance(d, list) else f"`{d}`"
 
 
-def models() -> list[type]:
-    """JobConfig and every model it contains, in the order first met."""
+def models(root: type = JobConfig) -> list[type]:
+    """``root`` (JobConfig) and every model it contains, in the order first met."""
     seen, order = set(), []
 
     def visit(cls):
@@ -88,7 +88,7 @@ def models() -> list[type]:
             for t in _classes(field.annotation):
                 visit(t)
 
-    visit(JobConfig)
+    visit(root)
     return order
 
 
@@ -105,19 +105,20 @@ def _classes(annotation) -> list[type]:
     return out
 
 
-def section() -> str:
-    schema = JobConfig.model_json_schema()
+def section(root: type = JobConfig, begin: str = BEGIN, end: str = END) -> str:
+    """The schema of ``root`` and its models between ``begin`` and ``end``."""
+    schema = root.model_json_schema()
     defs = schema.get("$defs", {})
-    lines = [BEGIN, ""]
-    for cls in models():
-        s = schema if cls is JobConfig else defs[cls.__name__]
+    lines = [begin, ""]
+    for cls in models(root):
+        s = schema if cls is root else defs[cls.__name__]
         lines += [f"### {cls.__name__}", "", inspect.cleandoc(cls.__doc__ or ""), "",
                   "| key | value | default |", "|---|---|---|"]
         required = set(s.get("required", []))
         for name, p in s["properties"].items():
             lines.append(f"| `{name}` | {_type(p)} | {_default(name, p, required)} |")
         lines.append("")
-    lines.append(END)
+    lines.append(end)
     return "\n".join(lines)
 
 

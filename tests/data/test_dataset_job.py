@@ -347,3 +347,26 @@ def test_sigkill_at_random_moments_then_rerun(photos, tmp_path, seed):
     assert sorted(r["index"] for r in done) == list(range(10))
     assert contents(out) == want  # every pair, extra, tar and metadata row, valid
     assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]
+
+
+# ---------------------------------------------------------------- docs
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_dataset_docs_schema_is_up_to_date():
+    done = subprocess.run([sys.executable, str(ROOT / "scripts" / "gen_dataset_docs.py"), "--check"],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+
+
+def test_dataset_job_shown_in_the_docs_follows_the_schema():
+    import re
+
+    from vrtorch.data.dataset_schema import DatasetJobConfig
+
+    shown = [b for b in re.findall(r"```yaml\n(.*?)```", (ROOT / "docs/training_data.md").read_text(), re.S)
+             if b.startswith("name:") and "\nimages:" in b]
+    assert len(shown) == 1
+    config = DatasetJobConfig.model_validate(yaml.safe_load(shown[0]))  # files aside, every key valid
+    assert config.depth == "tilted" and config.output.webdataset.samples_per_shard == 250
