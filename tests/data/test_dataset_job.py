@@ -18,6 +18,7 @@ import yaml
 from vrtorch.cli import main
 from vrtorch.config.loading import builtin_names
 from vrtorch.data import AberrationDataset, EyeSampler
+from vrtorch.data.cameras import CameraSampler
 from vrtorch.data.dataset_job import load_dataset_job
 from vrtorch.data.planes import tilted_plane_depth
 from vrtorch.errors import ArgumentError, ConfigError, ShapeError
@@ -243,6 +244,38 @@ def test_depth_maps_are_cropped_with_their_images():
         AberrationDataset([image], depths=[depth[..., :30]], crop=16)[0]
 
 
+def test_cameras_instead_of_eyes_blur_by_their_aperture():
+    """A thin lens: in focus on the plane, the crop is unchanged; 1 D off, its PSF is
+    the geometric disk of angular diameter aperture x defocus (RMS radius R / sqrt 2,
+    plus a pixel's own spread)."""
+    image = [get_scene("room", width=64, height=64).image[0]]
+    lens = dict(focal_mm=(25.0, 25.0), f_number=(5.0, 5.0), proximity=(2.0, 2.0))
+    sharp = AberrationDataset(image, crop=32, pixel_arcmin=2.0, channels="mono",
+                              eyes=CameraSampler(focus_d=(2.0, 2.0), **lens))[0]
+    assert torch.equal(sharp["aberrated"], sharp["sharp"])
+    assert (sharp["pupil_mm"], sharp["focal_mm"], sharp["focus_d"]) == (5.0, 25.0, 2.0)
+    assert "coefficients" not in sharp
+    item = AberrationDataset(image, crop=32, pixel_arcmin=2.0, channels="mono", quality="default",
+                             eyes=CameraSampler(focus_d=(1.0, 1.0), **lens), return_psf=True)[0]
+    psf = item["psf"][0].double()
+    r = torch.arange(63, dtype=torch.float64) - 31
+    rms = float((psf * (r[None] ** 2 + r[:, None] ** 2)).sum() / psf.sum()) ** 0.5
+    radius_px = 5e-3 * 1.0 / 2 / (2.0 * np.pi / 180 / 60)  # 5 mm aperture, 1 D: 5 mrad across
+    assert rms == pytest.approx((radius_px ** 2 / 2 + 2 / 12) ** 0.5, rel=0.03)
+
+
+def test_a_camera_dataset_job(photos, tmp_path):
+    path = job_file(photos, eyes=None, cameras={"focal_mm": [20, 30], "f_number": [8, 16], "focus_d": [0, 1]},
+                    count=2, output={"extras": ["coefficients"]})
+    out = tmp_path / "out"
+    assert run(path, "-o", out) == 0
+    rows = [json.loads(line) for line in (out / "metadata.jsonl").read_text().splitlines()]
+    for r in rows:
+        assert 20 <= r["focal_mm"] <= 30 and 8 <= r["f_number"] <= 16 and 0 <= r["focus_d"] <= 1
+        assert r["pupil_mm"] == pytest.approx(r["focal_mm"] / r["f_number"])
+        assert "coefficients_um" not in r and "accommodation_d" not in r
+
+
 def test_dry_run_prints_the_samples_and_writes_nothing(photos, tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["dataset", str(job_file(photos)), "-o", str(out), "--dry-run"]) == 0
@@ -265,6 +298,9 @@ def test_dry_run_prints_the_samples_and_writes_nothing(photos, tmp_path, capsys)
     ({"eyes": {"pupil_mm": [3, 7]}}, "eyes.pupil_mm.1", "6"),
     ({"output": {"psf_size": 64}}, "output", "odd"),
     ({"output": {"format": "exr"}}, "output.format", "png8"),
+    ({"cameras": {"focal_mm": [50, 50]}}, "cameras", "expected `eyes` or `cameras`, got both"),
+    ({"eyes": None, "cameras": {"focal_mm": [200, 200], "f_number": [1, 1], "focus_d": [0, 8]}},
+     "cameras", "the nearest focus (8 D) is impossible"),
 ])
 def test_bad_job_files_exit_2_with_one_line_and_write_nothing(photos, tmp_path, capsys, changes, where, match):
     path, out = job_file(photos, name="bad.yaml", **changes), tmp_path / "out"

@@ -20,7 +20,8 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset, IterableDataset, get_worker_info
 
-from vrtorch.data.eyes import EyeSample, EyeSampler, _range
+from vrtorch.data.cameras import CameraSampler
+from vrtorch.data.eyes import EyeSampler, _range
 from vrtorch.data.planes import plane_depth, tilted_plane_depth
 from vrtorch.errors import ArgumentError, ShapeError, as_integer, check_choice, check_integer
 from vrtorch.psf.cache import PSFCache
@@ -82,7 +83,8 @@ class AberrationDataset(Dataset):
         crop: side of the square crop rendered, pixels (the cost follows the
             crop, not the photograph); images smaller than it are refused.
         pixel_arcmin: angular size of one pixel (sets the field of view).
-        eyes: an ``EyeSampler`` (default: Thibos 2002, seed 0).
+        eyes: an ``EyeSampler`` (default: Thibos 2002, seed 0), or a
+            ``CameraSampler`` (thin-lens cameras instead of eyes).
         pool: None draws a new eye per item; an int ``P`` uses eye ``k mod P``
             (PSFs then repeat and the worker's cache serves them).
         depths: depth maps aligned with ``images`` (for a folder: its sorted
@@ -103,8 +105,10 @@ class AberrationDataset(Dataset):
         cache_bytes: memory budget of each worker's PSF cache.
 
     Items are dicts: ``sharp`` and ``aberrated`` (C, crop, crop), ``depth``
-    (1, crop, crop) metres, ``coefficients`` (µm, OSA/ANSI), ``pupil_mm``,
-    ``accommodation`` and ``proximity`` (D: the sampler's plane proximity),
+    (1, crop, crop) metres, ``pupil_mm``, for eyes ``coefficients`` (µm,
+    OSA/ANSI) and ``accommodation`` (D), for cameras ``focal_mm``,
+    ``f_number`` and ``focus_d`` (``pupil_mm`` is then the aperture),
+    ``proximity`` (D: the sampler's plane proximity),
     ``median_proximity`` (D, of the crop's depth), ``index``, ``seed`` (and
     ``psf``).
     """
@@ -131,6 +135,8 @@ class AberrationDataset(Dataset):
         if self.psf_size % 2 == 0:
             raise ArgumentError(f"psf_size: expected an odd integer >= 1, got {psf_size!r}")
         self.crop, self.pixel_arcmin, self.pool = crop, float(pixel_arcmin), pool
+        if eyes is not None and not isinstance(eyes, (EyeSampler, CameraSampler)):
+            raise ArgumentError(f"eyes: expected an EyeSampler or a CameraSampler, got {type(eyes).__name__}")
         self.eyes = eyes if eyes is not None else EyeSampler()
         self.render_kw = dict(channels=channels, method=method, quality=quality)
         self.return_psf = bool(return_psf)
@@ -141,8 +147,8 @@ class AberrationDataset(Dataset):
     def __len__(self) -> int:
         return self.length
 
-    def eye(self, index: int) -> EyeSample:
-        """The eye of item ``index`` (its sample index is ``index mod pool``)."""
+    def eye(self, index: int):
+        """The eye (or camera) of item ``index``: sample ``index mod pool`` of ``eyes``."""
         return self.eyes(index if self.pool is None else index % self.pool)
 
     def _image(self, index: int) -> tuple[Tensor, Tensor | None]:
@@ -169,7 +175,7 @@ class AberrationDataset(Dataset):
             raise IndexError(f"index {index!r} out of range 0..{self.length - 1}")
         return self.item(i)
 
-    def prepare(self, index: int) -> tuple[EyeSample, Tensor, Tensor]:
+    def prepare(self, index: int) -> tuple:
         """Item ``index``'s eye, sharp crop (C, crop, crop) and its depth
         (1, crop, crop) metres: all but the render."""
         sample = self.eye(index)
@@ -199,13 +205,12 @@ class AberrationDataset(Dataset):
         # median proximity, D (1 / inf = 0); a plane's own, exactly (its PSF key)
         on_plane = self.depth == "plane" and self.depths[index % len(self.images)] is None
         median = sample.proximity if on_plane else float((1 / depth.double()).median())
-        result = render(sharp[None], depth[None], sample.wavefront, fov_deg=self.fov_deg,
+        result = render(sharp[None], depth[None], sample.optics, fov_deg=self.fov_deg,
                         accommodation=sample.accommodation, psf_cache=self.cache,
                         **self.render_kw)
-        item = {"sharp": sharp, "aberrated": result.image[0], "depth": depth,
-                "coefficients": sample.wavefront.coefficients, "pupil_mm": sample.wavefront.pupil_mm,
-                "accommodation": sample.accommodation, "proximity": sample.proximity,
-                "median_proximity": median, "index": index, "seed": sample.seed}
+        item = {"sharp": sharp, "aberrated": result.image[0], "depth": depth, **sample.values(),
+                "proximity": sample.proximity, "median_proximity": median, "index": index,
+                "seed": sample.seed}
         if self.return_psf:  # the render's PSF settings, at the median itself (not its layers)
             request = result.report.plan.psf_request.with_proximities([median])
             item["psf"] = _fit(self.cache.get(request).psf[0], self.psf_size)

@@ -103,21 +103,26 @@ class DatasetJob:
         (not ``count``: more samples leave the first ones done)."""
         c = self.config
         return {"vrtorch": __version__, "seed": c.seed, "crop": c.crop, "depth": c.depth,
-                "tilt_d": c.tilt_d, "eyes": c.eyes.model_dump(), "render": c.render.model_dump(),
+                "tilt_d": c.tilt_d,
+                "optics": {"cameras" if c.cameras is not None else "eyes": c.optics.model_dump()}, "render": c.render.model_dump(),
                 "images": {k: v for k, v in c.images.model_dump().items() if k not in ("folder", "glob")},
                 "n_images": len(self.images), "output": c.output.model_dump(exclude={"folder", "webdataset"})}
 
     def dataset(self):
         """The :class:`AberrationDataset` whose item ``k`` is sample ``k``."""
+        from vrtorch.data.cameras import CameraSampler
         from vrtorch.data.dataset import AberrationDataset
         from vrtorch.data.eyes import EyeSampler
 
-        c, e = self.config, self.config.eyes
-        eyes = EyeSampler(seed=c.seed, pupil_mm=tuple(e.pupil_mm), hoa_scale=e.hoa_scale,
-                          sphere=None if e.sphere is None else tuple(e.sphere),
-                          cylinder=None if e.cylinder is None else tuple(e.cylinder),
-                          axis=None if e.axis is None else tuple(e.axis),
-                          accommodation=tuple(e.accommodation), proximity=tuple(e.proximity))
+        c, e = self.config, self.config.optics
+        pair = lambda v: None if v is None else tuple(v)  # noqa: E731
+        if c.cameras is not None:
+            eyes = CameraSampler(seed=c.seed, focal_mm=pair(e.focal_mm), f_number=pair(e.f_number),
+                                 focus_d=pair(e.focus_d), proximity=pair(e.proximity), sensor_mm=e.sensor_mm)
+        else:
+            eyes = EyeSampler(seed=c.seed, pupil_mm=pair(e.pupil_mm), hoa_scale=e.hoa_scale,
+                              sphere=pair(e.sphere), cylinder=pair(e.cylinder), axis=pair(e.axis),
+                              accommodation=pair(e.accommodation), proximity=pair(e.proximity))
         return AberrationDataset(list(self.images), length=c.count, crop=c.crop,
                                  pixel_arcmin=c.images.pixel_arcmin, eyes=eyes, pool=e.pool,
                                  depths=list(self.depths), depth_kind=c.images.depth_kind,
@@ -161,6 +166,8 @@ def load_dataset_job(spec: str | os.PathLike, overrides=(), out: str | os.PathLi
             raise _first_line(e) from None
         raise
     at = _Located(str(path), lines)
+    if config.eyes is not None and config.cameras is not None:
+        raise at.error(("cameras",), "expected `eyes` or `cameras`, got both")
     base, im = path.parent, config.images
     if im.folder is not None:
         where = base / im.folder
@@ -233,12 +240,16 @@ def _row(job: DatasetJob, sample: Sample, item: dict, files: list[str]) -> dict:
     row = {"file_name": files[0], "sharp_file_name": files[1], "index": sample.index,
            "seed": item["seed"], "source_image": os.path.relpath(sample.image, base),
            "source_depth": None if sample.depth is None else os.path.relpath(sample.depth, base),
-           "pupil_mm": item["pupil_mm"], "accommodation_d": item["accommodation"],
-           "proximity_d": item["proximity"], "median_proximity_d": item["median_proximity"]}
+           "pupil_mm": item["pupil_mm"], "proximity_d": item["proximity"],
+           "median_proximity_d": item["median_proximity"]}
+    if "accommodation" in item:  # an eye
+        row["accommodation_d"] = item["accommodation"]
+    else:  # a camera
+        row.update(focal_mm=item["focal_mm"], f_number=item["f_number"], focus_d=item["focus_d"])
     for extra in ("depth", "psf"):
         if extra in extras:
             row[f"{extra}_file"] = f"{extra}/{sample.name}.npy"
-    if "coefficients" in extras:
+    if "coefficients" in extras and "coefficients" in item:  # a camera has none
         row["coefficients_um"] = [float(c) for c in item["coefficients"].tolist()]
     return row
 
@@ -450,12 +461,15 @@ def sample_table(job: DatasetJob, samples: list[Sample], *, rows: int = 20, esti
     the samples left (a new eye per pair builds its PSFs: counted each time)."""
     proven = completed(job.folder) if job.folder.is_dir() else {}
     dataset = job.dataset()
-    lines = [f"{'sample':>7} {'state':>5} {'pupil':>7} {'sphere':>7} {'prox D':>6}  image -> files"]
+    lines = [f"{'sample':>7} {'state':>5}  {'optics':<24} {'prox D':>6}  image -> files"]
     for s in samples[:rows]:
-        eye = dataset.eye(s.index)
+        drawn = dataset.eye(s.index)
+        if job.config.cameras is not None:
+            optics = f"{drawn.lens.focal_mm:.0f} mm f/{drawn.lens.f_number:.1f} at {drawn.focus_d:.2f} D"
+        else:
+            optics = f"{drawn.wavefront.pupil_mm:.2f} mm, {drawn.wavefront.refraction()}"
         state = "done" if s.key in proven else "todo"
-        lines.append(f"{s.index:7d} {state:>5} {eye.wavefront.pupil_mm:5.2f}mm "
-                     f"{eye.wavefront.refraction().sphere:+7.2f} {eye.proximity:6.2f}  "
+        lines.append(f"{s.index:7d} {state:>5}  {optics:<24} {drawn.proximity:6.2f}  "
                      f"{Path(s.image).name} -> {', '.join(job.outputs(s))}")
     if len(samples) > rows:
         lines.append(f"... {len(samples) - rows} more")
@@ -474,6 +488,6 @@ def _estimate(dataset):
     from vrtorch.rendering import plan_render
 
     sample, sharp, depth = dataset.prepare(0)
-    plan = plan_render(sharp[None], depth[None], sample.wavefront, fov_deg=dataset.fov_deg,
+    plan = plan_render(sharp[None], depth[None], sample.optics, fov_deg=dataset.fov_deg,
                        accommodation=sample.accommodation, **dataset.render_kw)
     return plan.estimate()

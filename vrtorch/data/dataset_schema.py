@@ -30,7 +30,7 @@ from pydantic import Field, model_validator
 from vrtorch.config.schema import ConfigModel, _fail, bounded
 from vrtorch.jobs.schema import Name, _exactly_one
 
-__all__ = ["DatasetImages", "DatasetEyes", "DatasetRender", "WebDatasetSpec", "DatasetOutput",
+__all__ = ["DatasetImages", "DatasetEyes", "DatasetCameras", "DatasetRender", "WebDatasetSpec", "DatasetOutput",
            "DatasetJobConfig", "MAX_COUNT"]
 
 MAX_COUNT = 100_000_000  # pairs of one job
@@ -100,6 +100,34 @@ class DatasetEyes(ConfigModel):
         return self
 
 
+class DatasetCameras(ConfigModel):
+    """Thin-lens cameras instead of eyes (``vrtorch.data.CameraSampler``):
+    focal length, f-number, focus (diopters, 0 is infinity) and the plane
+    proximity of images without a depth map, each a [min, max] range drawn
+    uniformly. The nearest focus must be possible for the longest, widest
+    lens drawn."""
+
+    focal_mm: _pair(1.0, 5000.0, "mm") = [35.0, 85.0]
+    f_number: _pair(0.5, 1000.0, "") = [2.8, 16.0]
+    focus_d: _pair(0.0, 100.0, "D") = [0.0, 2.0]
+    proximity: _pair(0.0, 20.0, "D") = [0.0, 3.0]
+    sensor_mm: bounded(1.0, 1000.0, "mm") = 36.0
+    pool: Optional[Annotated[int, Field(ge=1, le=MAX_COUNT)]] = None
+
+    @model_validator(mode="after")
+    def _ranges(self) -> DatasetCameras:
+        from vrtorch.data.cameras import CameraSampler
+        from vrtorch.errors import ArgumentError
+
+        _ordered(self, ("focal_mm", "f_number", "focus_d", "proximity"))
+        try:
+            CameraSampler(focal_mm=tuple(self.focal_mm), f_number=tuple(self.f_number),
+                          focus_d=tuple(self.focus_d), sensor_mm=self.sensor_mm)
+        except ArgumentError as e:
+            raise _fail("range", str(e)) from None
+        return self
+
+
 class DatasetRender(ConfigModel):
     """Settings of every render (as :func:`vrtorch.render`'s arguments);
     ``channels`` left out: RGB (the eye's chromatic aberration) for colour
@@ -148,14 +176,17 @@ class DatasetJobConfig(ConfigModel):
     ``depth``: where images without a depth map go, ``plane`` (fronto-parallel
     at the sample's proximity) or ``tilted`` (a plane through that proximity at
     the crop's centre whose proximity changes by a span drawn from ``tilt_d``,
-    diopters, across the crop along a random direction)."""
+    diopters, across the crop along a random direction). ``eyes`` or
+    ``cameras``: the population each sample's optics are drawn from
+    (default: ``eyes`` with its defaults)."""
 
     name: Name
     description: str = ""
     images: DatasetImages
     depth: Literal["plane", "tilted"] = "plane"
     tilt_d: _pair(0.0, 20.0, "D") = [0.0, 2.0]
-    eyes: DatasetEyes = DatasetEyes()
+    eyes: Optional[DatasetEyes] = None  # default: DatasetEyes(); or cameras (not both)
+    cameras: Optional[DatasetCameras] = None
     count: Annotated[int, Field(ge=1, le=MAX_COUNT)]
     seed: Annotated[int, Field(ge=0, le=2**62)] = 0
     crop: Annotated[int, Field(ge=8, le=4096)] = 128
@@ -166,3 +197,8 @@ class DatasetJobConfig(ConfigModel):
     def _ranges(self) -> DatasetJobConfig:
         _ordered(self, ("tilt_d",))
         return self
+
+    @property
+    def optics(self) -> DatasetEyes | DatasetCameras:
+        """The sampler's section: ``cameras`` if given, else ``eyes`` (or its defaults)."""
+        return self.cameras or self.eyes or DatasetEyes()

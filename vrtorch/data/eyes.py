@@ -52,6 +52,15 @@ class EyeSample:
     accommodation: float  # diopters the eye focuses on top of its refraction
     proximity: float  # diopters of the plane a depth-less image is placed on
 
+    @property
+    def optics(self) -> Wavefront:
+        return self.wavefront
+
+    def values(self) -> dict:
+        """What a dataset item records of the eye."""
+        return {"coefficients": self.wavefront.coefficients, "pupil_mm": self.wavefront.pupil_mm,
+                "accommodation": self.accommodation}
+
 
 @dataclass(frozen=True)
 class EyeSampler:
