@@ -406,3 +406,18 @@ def test_dataset_job_shown_in_the_docs_follows_the_schema():
     assert len(shown) == 1
     config = DatasetJobConfig.model_validate(yaml.safe_load(shown[0]))  # files aside, every key valid
     assert config.depth == "tilted" and config.output.webdataset.samples_per_shard == 250
+
+
+@pytest.mark.slow
+def test_sigint_stops_after_the_current_sample(photos, tmp_path):
+    path, out = job_file(photos, name="int.yaml", count=12, eyes={"pupil_mm": [3.0, 5.0]}), tmp_path / "out"
+    proc = _start(path, out)
+    while not done_records(out) and proc.poll() is None:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert "stopping after the current task" in stderr and "interrupted" in stdout
+    assert 1 <= len(done_records(out)) < 12 and not (out / "metadata.jsonl").exists()
+    assert run(path, "-o", out) == 0
+    assert sorted(r["index"] for r in done_records(out)) == list(range(12))

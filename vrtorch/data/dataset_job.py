@@ -37,7 +37,7 @@ from pathlib import Path
 
 from vrtorch._version import __version__
 from vrtorch.data.dataset_schema import DatasetJobConfig
-from vrtorch.errors import ArgumentError
+from vrtorch.errors import ArgumentError, ConfigError
 from vrtorch.jobs.manifest import Manifest, completed, file_sha256, read_records, versions
 
 __all__ = ["DatasetJob", "Sample", "load_dataset_job", "run_dataset", "sample_table",
@@ -159,12 +159,8 @@ def load_dataset_job(spec: str | os.PathLike, overrides=(), out: str | os.PathLi
         lines = {k: v for k, v in lines.items() if k[:len(parts)] != parts}
     try:
         config = parse_model(DatasetJobConfig, data, path, lines=lines)
-    except Exception as e:
-        from vrtorch.errors import ConfigError
-
-        if isinstance(e, ConfigError):
-            raise _first_line(e) from None
-        raise
+    except ConfigError as e:
+        raise _first_line(e) from None
     at = _Located(str(path), lines)
     if config.eyes is not None and config.cameras is not None:
         raise at.error(("cameras",), "expected `eyes` or `cameras`, got both")
