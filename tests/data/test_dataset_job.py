@@ -264,6 +264,18 @@ def test_cameras_instead_of_eyes_blur_by_their_aperture():
     assert rms == pytest.approx((radius_px ** 2 / 2 + 2 / 12) ** 0.5, rel=0.03)
 
 
+def test_camera_samples_depend_on_seed_and_index_only_and_bad_ranges_are_refused():
+    a, b = CameraSampler(seed=3), CameraSampler(seed=3)
+    assert a(5) == b(5) and a(5) != a(6) and CameraSampler(seed=4)(5) != a(5)
+    assert 35 <= a(5).lens.focal_mm <= 85 and 2.8 <= a(5).lens.f_number <= 16
+    for bad in (dict(focal_mm=(50, 20)), dict(f_number=(0.1, 2)), dict(sensor_mm=0.0),
+                dict(focal_mm=(200, 200), focus_d=(0, 8)), dict(seed=-1)):
+        with pytest.raises(ArgumentError):
+            CameraSampler(**bad)
+    with pytest.raises(ArgumentError, match="EyeSampler or a CameraSampler"):
+        AberrationDataset([torch.zeros(3, 16, 16)], crop=8, eyes="thibos")
+
+
 def test_a_camera_dataset_job(photos, tmp_path):
     path = job_file(photos, eyes=None, cameras={"focal_mm": [20, 30], "f_number": [8, 16], "focus_d": [0, 1]},
                     count=2, output={"extras": ["coefficients"]})

@@ -6,5 +6,5 @@ from vrtorch.data.dataset import AberrationDataset, AberrationStream
 from vrtorch.data.dataset_job import load_dataset_job, run_dataset
 from vrtorch.data.eyes import EyeSample, EyeSampler, sample_seed
 
-__all__ = ["AberrationDataset", "AberrationStream", "CameraSample", "CameraSampler", "EyeSample", "EyeSampler", "load_dataset_job",
-           "run_dataset", "sample_seed"]
+__all__ = ["AberrationDataset", "AberrationStream", "CameraSample", "CameraSampler", "EyeSample",
+           "EyeSampler", "load_dataset_job", "run_dataset", "sample_seed"]

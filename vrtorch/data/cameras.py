@@ -86,5 +86,5 @@ class CameraSampler:
         u = torch.rand(4, generator=g, dtype=torch.float64).tolist()
         lerp = lambda r, t: r[0] + (r[1] - r[0]) * t  # noqa: E731
         focus = lerp(self.focus_d, u[2])
-        return CameraSample(index, seed, self._lens(lerp(self.focal_mm, u[0]), lerp(self.f_number, u[1]), focus),
-                            focus, lerp(self.proximity, u[3]))
+        lens = self._lens(lerp(self.focal_mm, u[0]), lerp(self.f_number, u[1]), focus)
+        return CameraSample(index, seed, lens, focus, lerp(self.proximity, u[3]))

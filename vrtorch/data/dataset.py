@@ -4,9 +4,10 @@
 ``k mod N`` (and its depth map, if it has one) at a place drawn from
 ``sample_seed(seed, k)``, draws eye ``k`` from an ``EyeSampler`` (or eye
 ``k mod eyes`` of a fixed pool) and renders the crop through it. An image
-without a depth map is placed on a plane (``vrtorch.data.planes``). Everything random comes from that one seed, so an item is the
-same alone, in order, shuffled, and in any DataLoader worker; batching and the
-number of workers change nothing. Each worker holds its own PSF cache (the
+without a depth map is placed on a plane (``vrtorch.data.planes``).
+Everything random comes from that one seed, so an item is the same alone, in
+order, shuffled, and in any DataLoader worker; batching and the number of
+workers change nothing. Each worker holds its own PSF cache (the
 dataset's, copied into the worker when it starts): with a pool of eyes, a
 worker builds each eye's PSFs once.
 """
@@ -99,9 +100,10 @@ class AberrationDataset(Dataset):
             direction (``vrtorch.data.planes``).
         channels, method, quality: passed to ``render``.
         return_psf: add ``psf``, the PSF at the crop's median proximity
-            (the plane's, for a fronto-parallel plane) with the render's settings, centred in ``psf_size`` x ``psf_size`` pixels
-            (zero-padded, or cropped: then its sum is below 1), so that items
-            batch.
+            (the plane's, for a fronto-parallel plane) with the render's
+            settings, centred in ``psf_size`` x ``psf_size`` pixels
+            (zero-padded, or cropped: then its sum is below 1), so that
+            items batch.
         cache_bytes: memory budget of each worker's PSF cache.
 
     Items are dicts: ``sharp`` and ``aberrated`` (C, crop, crop), ``depth``

@@ -32,6 +32,7 @@ import sys
 import tarfile
 import time
 from dataclasses import dataclass
+from functools import cached_property
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -86,27 +87,30 @@ class DatasetJob:
         return files
 
     def sample(self, index: int) -> Sample:
+        """Sample ``index`` (any integer >= 0): image ``index mod N`` and its key."""
         i = index % len(self.images)
         image, depth = self.images[i], self.depths[i]
-        ident = {"job": self._identity, "index": index, "image": self.hashes[image],
-                 "depth": None if depth is None else self.hashes[depth]}
-        key = hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()
+        inputs = f"{self.hashes[image]}:{None if depth is None else self.hashes[depth]}"
+        key = hashlib.sha256(f"{self._identity}:{index}:{inputs}".encode()).hexdigest()
         return Sample(index, image, depth, key)
 
     @property
     def samples(self) -> list[Sample]:
         return [self.sample(k) for k in range(self.config.count)]
 
-    @property
-    def _identity(self) -> dict:
-        """What every sample's files depend on besides its index and inputs
-        (not ``count``: more samples leave the first ones done)."""
+    @cached_property
+    def _identity(self) -> str:
+        """A hash of what every sample's files depend on besides its index and its
+        input files (not ``count``: more samples leave the first ones done; not
+        paths: the files' hashes are in each key)."""
         c = self.config
-        return {"vrtorch": __version__, "seed": c.seed, "crop": c.crop, "depth": c.depth,
-                "tilt_d": c.tilt_d,
-                "optics": {"cameras" if c.cameras is not None else "eyes": c.optics.model_dump()}, "render": c.render.model_dump(),
-                "images": {k: v for k, v in c.images.model_dump().items() if k not in ("folder", "glob")},
-                "n_images": len(self.images), "output": c.output.model_dump(exclude={"folder", "webdataset"})}
+        kind = "cameras" if c.cameras is not None else "eyes"
+        values = {"vrtorch": __version__, "seed": c.seed, "crop": c.crop, "depth": c.depth,
+                  "tilt_d": c.tilt_d, kind: c.optics.model_dump(), "render": c.render.model_dump(),
+                  "images": c.images.model_dump(exclude={"folder", "glob", "depth"}),
+                  "n_images": len(self.images),
+                  "output": c.output.model_dump(exclude={"folder", "webdataset"})}
+        return hashlib.sha256(json.dumps(values, sort_keys=True).encode()).hexdigest()
 
     def dataset(self):
         """The :class:`AberrationDataset` whose item ``k`` is sample ``k``."""
@@ -134,7 +138,8 @@ class DatasetJob:
 
 # ---------------------------------------------------------------- loading
 
-def load_dataset_job(spec: str | os.PathLike, overrides=(), out: str | os.PathLike | None = None) -> DatasetJob:
+def load_dataset_job(spec: str | os.PathLike, overrides=(),
+                     out: str | os.PathLike | None = None) -> DatasetJob:
     """Read, override and validate a dataset job file, and find its images.
 
     Args:
@@ -309,7 +314,8 @@ def _worker(job, samples, manifest_path, threads, stop, queue) -> None:
         queue.put(None)
 
 
-def _run_processes(job: DatasetJob, todo: list[Sample], shard, workers: int, on_record) -> tuple[bool, list[str]]:
+def _run_processes(job: DatasetJob, todo: list[Sample], shard, workers: int,
+                   on_record) -> tuple[bool, list[str]]:
     """Samples dealt round-robin to ``workers`` processes; (not interrupted, crashed workers)."""
     import multiprocessing as mp
 
@@ -435,7 +441,8 @@ def write_shards(job: DatasetJob, proven: dict, shard=None) -> list[str]:
         if key in proven:
             continue
         rel = f"shards/pairs-{s:06d}.tar"
-        with atomic_open(job.folder / rel) as f, tarfile.open(fileobj=f, mode="w", format=tarfile.USTAR_FORMAT) as tar:
+        with atomic_open(job.folder / rel) as f, \
+                tarfile.open(fileobj=f, mode="w", format=tarfile.USTAR_FORMAT) as tar:
             for m in members:
                 for path in job.outputs(m):
                     kind, suffix = path.split("/")[0], Path(path).suffix
