@@ -24,7 +24,8 @@ from vrtorch.data.planes import tilted_plane_depth
 from vrtorch.errors import ArgumentError, ConfigError, ShapeError
 from vrtorch.io.depth import write_depth
 from vrtorch.io.images import read_image, write_image
-from vrtorch.jobs.manifest import completed, file_sha256
+from vrtorch.jobs.manifest import completed
+from vrtorch.jobs.run import cpu_cores
 from vrtorch.scenes import get_scene
 
 EXAMPLES = {"training-pairs": ["count=3", "crop=24", "render.channels=mono", "render.method=wave"]}
@@ -152,7 +153,7 @@ def test_shards_workers_and_one_sample_alone_equal_the_full_run(full, photos, tm
         assert run(path, "-o", sharded, "--shard", f"{i}/3") == 0
     assert contents(sharded) == want  # pairs, extras, metadata.jsonl and tars: byte for byte
     workers = tmp_path / "workers"
-    assert run(path, "-o", workers, "--workers", "2") == 0
+    assert run(path, "-o", workers, "--workers", min(2, cpu_cores())) == 0
     assert contents(workers) == want
     alone = tmp_path / "alone"
     assert run(path, "-o", alone, "--shard", "3/4") == 0  # sample 3 only
@@ -328,8 +329,10 @@ def test_bad_override_and_shard_exit_2(photos, tmp_path, capsys):
     assert main(["dataset", str(job_file(photos)), "-o", str(out), "--set", "count"]) == 2
     assert main(["dataset", str(job_file(photos)), "-o", str(out), "--shard", "3/3"]) == 2
     assert main(["dataset", str(job_file(photos)), "-o", str(out), "--set", "render.quality=best"]) == 2
+    assert main(["dataset", str(job_file(photos)), "-o", str(out), "--workers", "0"]) == 2
     err = capsys.readouterr().err
     assert "--set" in err and "--shard" in err and "render.quality" in err and "draft" in err
+    assert "--workers: expected 1.." in err
     assert not out.exists()
 
 
