@@ -177,9 +177,24 @@ class AberrationDataset(Dataset):
             raise IndexError(f"index {index!r} out of range 0..{self.length - 1}")
         return self.item(i)
 
+    def __getitems__(self, indices) -> list[dict]:
+        """Items ``indices`` rendered together (what a DataLoader with a batch
+        size asks for): the eyes' PSFs are built in one batched call and the
+        crops rendered in one ``render``; each item equals ``self[i]``."""
+        for index in indices:
+            i = as_integer(index)
+            if i is None or not 0 <= i < self.length:
+                raise IndexError(f"index {index!r} out of range 0..{self.length - 1}")
+        return self.items([int(i) for i in indices])
+
+    def item(self, index: int) -> dict:
+        """Item ``index``, any integer >= 0 (beyond ``length`` the images cycle
+        and the eyes go on): what ``AberrationStream`` yields."""
+        return self.items([index])[0]
+
     def prepare(self, index: int) -> tuple:
-        """Item ``index``'s eye, sharp crop (C, crop, crop) and its depth
-        (1, crop, crop) metres: all but the render."""
+        """Item ``index``'s eye (or camera), sharp crop (C, crop, crop) and its
+        depth (1, crop, crop) metres: all but the render."""
         sample = self.eye(index)
         g = torch.Generator().manual_seed(sample.seed)
         pixels, depth_map = self._image(index)
@@ -198,21 +213,80 @@ class AberrationDataset(Dataset):
             depth = plane_depth(self.crop, sample.proximity, dtype=sharp.dtype)
         return sample, sharp, depth
 
-    def item(self, index: int) -> dict:
-        """Item ``index``, any integer >= 0 (beyond ``length`` the images cycle
-        and the eyes go on): what ``AberrationStream`` yields."""
-        from vrtorch.rendering import render
+    def _on_plane(self, index: int) -> bool:
+        """Whether item ``index`` is a crop on a fronto-parallel plane (no depth map)."""
+        return self.depth == "plane" and self.depths[index % len(self.images)] is None
 
-        sample, sharp, depth = self.prepare(index)
-        # median proximity, D (1 / inf = 0); a plane's own, exactly (its PSF key)
-        on_plane = self.depth == "plane" and self.depths[index % len(self.images)] is None
-        median = sample.proximity if on_plane else float((1 / depth.double()).median())
-        result = render(sharp[None], depth[None], sample.optics, fov_deg=self.fov_deg,
-                        accommodation=sample.accommodation, psf_cache=self.cache,
-                        **self.render_kw)
-        item = {"sharp": sharp, "aberrated": result.image[0], "depth": depth, **sample.values(),
+    def items(self, indices) -> list[dict]:
+        """Items ``indices`` (integers >= 0), rendered together.
+
+        A crop on a fronto-parallel plane is blurred by the PSF at the plane's
+        own proximity (one slice, not two neighbouring layers): ``render`` with
+        that slice as a prepared stack, one per item, built in one batched call
+        through the dataset's PSF cache. A crop with depth (a map or a tilted
+        plane) is rendered in layers, alone; its ``psf`` is the PSF at its
+        median proximity with the render's settings."""
+        prepared = [self.prepare(i) for i in indices]
+        flat = [b for b, i in enumerate(indices) if self._on_plane(i)]
+        out: list[dict | None] = [None] * len(indices)
+        if flat:
+            done = self._plane_items([indices[b] for b in flat], [prepared[b] for b in flat])
+            for b, item in zip(flat, done):
+                out[b] = item
+        for b, index in enumerate(indices):
+            if out[b] is None:
+                out[b] = self._layered_item(index, *prepared[b])
+        return out
+
+    def _item(self, index: int, sample, sharp: Tensor, aberrated: Tensor, depth: Tensor,
+              median: float) -> dict:
+        return {"sharp": sharp, "aberrated": aberrated, "depth": depth, **sample.values(),
                 "proximity": sample.proximity, "median_proximity": median, "index": index,
                 "seed": sample.seed}
+
+    def _plane_items(self, indices: list[int], prepared: list[tuple]) -> list[dict]:
+        from vrtorch.psf.request import PSFRequest
+        from vrtorch.rendering import render
+        from vrtorch.rendering.inputs import proximity_map
+        from vrtorch.rendering.plan import psf_settings
+        from vrtorch.rendering.settings import QUALITY
+
+        samples = [s for s, _, _ in prepared]
+        crops = [c for _, c, _ in prepared]
+        depths = [d for _, _, d in prepared]
+        shapes = {(c.shape[0], c.dtype) for c in crops}
+        if len(shapes) > 1:
+            raise ShapeError("images (rendered together)", "one channel count and dtype",
+                             sorted(str(s) for s in shapes))
+        C, dtype = shapes.pop()
+        # Each PSF at the proximity the renderer reads off the plane's depth (1 / (1 / P)
+        # can differ from P in the last bit), so the plane lies exactly on its slice.
+        planes = [float(proximity_map(d[:, :1, :1])) for d in depths]
+        kw = {k: v for k, v in self.render_kw.items() if k != "quality"}
+        requests = [PSFRequest.of(s.optics, [p], self.pixel_arcmin,
+                                  accommodation=s.accommodation, dtype=dtype,
+                                  **psf_settings(s.optics, C, quality=self.render_kw["quality"], **kw))
+                    for s, p in zip(samples, planes)]
+        stacks = self.cache.get_many(requests)
+        result = render(torch.stack(crops), torch.stack(depths), stacks, fov_deg=self.fov_deg,
+                        accommodation=[s.accommodation for s in samples],
+                        quality=self.render_kw["quality"])
+        crop_energy = QUALITY[self.render_kw["quality"]].crop_energy
+        out = []
+        for b, (index, sample) in enumerate(zip(indices, samples)):
+            item = self._item(index, sample, crops[b], result.image[b], depths[b], planes[b])
+            if self.return_psf:  # the kernel the render applied
+                item["psf"] = _fit(stacks[b].trim(crop_energy).kernel(0), self.psf_size)
+            out.append(item)
+        return out
+
+    def _layered_item(self, index: int, sample, sharp: Tensor, depth: Tensor) -> dict:
+        from vrtorch.rendering import render
+
+        median = float((1 / depth.double()).median())  # proximity, D (1 / inf = 0)
+        result = render(sharp[None], depth[None], sample.optics, fov_deg=self.fov_deg,
+                        accommodation=sample.accommodation, psf_cache=self.cache, **self.render_kw)
+        item = self._item(index, sample, sharp, result.image[0], depth, median)
         if self.return_psf:  # the render's PSF settings, at the median itself (not its layers)
             request = result.report.plan.psf_request.with_proximities([median])
             item["psf"] = _fit(self.cache.get(request).psf[0], self.psf_size)
