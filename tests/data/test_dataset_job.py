@@ -177,6 +177,27 @@ def test_rerun_skips_what_is_done_and_more_samples_render_only_the_new(full, pho
     assert contents(out) == contents(full)
 
 
+def test_a_failing_sample_is_recorded_and_the_others_are_done(photos, tmp_path, capsys):
+    """dof's depth map holds a NaN: its samples (0 and 2: images sorted, k mod 2) fail
+    with the reader's message, the others are written; no metadata.jsonl until all are done."""
+    bad = tmp_path / "bad"
+    for name in ("room", "dof"):
+        (bad / "depth").mkdir(parents=True, exist_ok=True)
+        write_image(bad / f"{name}.png", read_image(photos / "maps" / f"{name}.png").pixels, bits=16)
+        depth = read_image(photos / "maps" / "depth" / f"{name}.exr").pixels[0]
+        if name == "dof":
+            depth[3, 5] = float("nan")  # write_depth refuses it; a float EXR keeps it
+        write_image(bad / "depth" / f"{name}.exr", depth[None], bits=32, channel_names=["Z"])
+    path = job_file(bad, images={"glob": "*.png", "depth": "depth/{stem}.exr", "pixel_arcmin": 2.0})
+    out = tmp_path / "out"
+    assert main(["dataset", str(path), "-o", str(out), "--quiet"]) == 1
+    printed = capsys.readouterr().out
+    assert "failed: task 0 000000: " in printed and "failed: task 2 000002: " in printed
+    assert "dof.exr: expected depth > 0 m (inf allowed) in channel 'Z'" in printed
+    assert sorted(r["index"] for r in done_records(out)) == [1, 3]
+    assert not (out / "metadata.jsonl").exists() and not (out / "shards").exists()
+
+
 def test_a_changed_setting_renders_again(photos, full, tmp_path):
     out = tmp_path / "out"
     path = job_file(photos)

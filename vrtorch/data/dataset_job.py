@@ -45,6 +45,8 @@ __all__ = ["DatasetJob", "Sample", "load_dataset_job", "run_dataset", "sample_ta
            "write_metadata", "write_shards"]
 
 SUFFIX = ".png"
+RENDER_BATCH = 8  # samples rendered together (their PSFs built in one call) ...
+BATCH_PIXELS = 1 << 18  # ... and at most this many crop pixels (8 crops of 181 px)
 METADATA = "metadata.jsonl"
 
 
@@ -255,13 +257,11 @@ def _row(job: DatasetJob, sample: Sample, item: dict, files: list[str]) -> dict:
     return row
 
 
-def render_sample(job: DatasetJob, dataset, sample: Sample) -> dict:
-    """Render sample ``sample.index`` through ``dataset`` (``job.dataset()``), write its
-    files atomically and return its ``done`` record (with its metadata row)."""
+def write_sample(job: DatasetJob, sample: Sample, item: dict, render_s: float) -> dict:
+    """Write sample ``sample``'s files (``item``: its ``AberrationDataset`` item)
+    atomically and return its ``done`` record (with its metadata row)."""
     from vrtorch.io.images import write_image
 
-    t0 = time.perf_counter()
-    item = dataset.item(sample.index)
     t1 = time.perf_counter()
     files = job.outputs(sample)
     bits = 16 if job.config.output.format == "png16" else 8
@@ -273,7 +273,7 @@ def render_sample(job: DatasetJob, dataset, sample: Sample) -> dict:
     t2 = time.perf_counter()
     return {"kind": "task", "status": "done", "key": sample.key, "index": sample.index,
             "name": sample.name, "row": _row(job, sample, item, files), "versions": versions(),
-            "timings": {"render_s": round(t1 - t0, 4), "write_s": round(t2 - t1, 4)},
+            "timings": {"render_s": round(render_s, 4), "write_s": round(t2 - t1, 4)},
             "outputs": [{"path": rel, "sha256": file_sha256(folder / rel),
                          "bytes": (folder / rel).stat().st_size} for rel in files],
             "host": socket.gethostname(), "pid": os.getpid(),
@@ -282,20 +282,38 @@ def render_sample(job: DatasetJob, dataset, sample: Sample) -> dict:
 
 def run_samples(job: DatasetJob, samples: list[Sample], manifest_path: Path, *,
                 should_stop=lambda: False, on_record=lambda record: None) -> bool:
-    """Render ``samples`` in this process, one record each (a failure is recorded
-    and the run goes on). False if it stopped early (``should_stop()``)."""
+    """Render ``samples`` in this process, a few at a time (``AberrationDataset.items``:
+    the eyes' PSFs in one batched build; the same bytes as one at a time), one
+    record each, in order (a failure is recorded and the run goes on; ``render_s``
+    is the sample's share of its batch). False if it stopped early
+    (``should_stop()``, asked between batches)."""
     from vrtorch.jobs.run import _failed
 
     dataset, manifest = job.dataset(), Manifest(manifest_path)
-    for sample in samples:
+    size = max(1, min(RENDER_BATCH, BATCH_PIXELS // job.config.crop ** 2))
+    for start in range(0, len(samples), size):
         if should_stop():
             return False
+        batch = samples[start:start + size]
+        t0 = time.perf_counter()
         try:
-            record = render_sample(job, dataset, sample)
-        except Exception as e:  # recorded; the job goes on
-            record = _failed(sample, e)
-        manifest.append(record)
-        on_record(record)
+            items = dataset.items([s.index for s in batch])
+        except Exception:  # one of them fails: each alone, so the others are done
+            items = None
+        share = (time.perf_counter() - t0) / len(batch)
+        for k, sample in enumerate(batch):
+            try:
+                if items is None:
+                    t0 = time.perf_counter()
+                    item = dataset.item(sample.index)
+                    share = time.perf_counter() - t0
+                else:
+                    item = items[k]
+                record = write_sample(job, sample, item, share)
+            except Exception as e:  # recorded; the job goes on
+                record = _failed(sample, e)
+            manifest.append(record)
+            on_record(record)
     return True
 
 
