@@ -179,7 +179,8 @@ def test_rerun_skips_what_is_done_and_more_samples_render_only_the_new(full, pho
 
 def test_a_failing_sample_is_recorded_and_the_others_are_done(photos, tmp_path, capsys):
     """dof's depth map holds a NaN: its samples (0 and 2: images sorted, k mod 2) fail
-    with the reader's message, the others are written; no metadata.jsonl until all are done."""
+    with the reader's message, the others are written; no metadata.jsonl until all are
+    done, and only the tar whose samples are all done."""
     bad = tmp_path / "bad"
     for name in ("room", "dof"):
         (bad / "depth").mkdir(parents=True, exist_ok=True)
@@ -195,7 +196,8 @@ def test_a_failing_sample_is_recorded_and_the_others_are_done(photos, tmp_path, 
     assert "failed: task 0 000000: " in printed and "failed: task 2 000002: " in printed
     assert "dof.exr: expected depth > 0 m (inf allowed) in channel 'Z'" in printed
     assert sorted(r["index"] for r in done_records(out)) == [1, 3]
-    assert not (out / "metadata.jsonl").exists() and not (out / "shards").exists()
+    assert not (out / "metadata.jsonl").exists()
+    assert [t.name for t in (out / "shards").iterdir()] == ["pairs-000001.tar"]  # sample 3's: all done
 
 
 def test_a_changed_setting_renders_again(photos, full, tmp_path):
