@@ -246,8 +246,24 @@ def _load_job(args):
     from vrtorch.jobs.tasks import parse_shard, shard_tasks
 
     shard = parse_shard(args.shard) if args.shard else None
-    job = load_job(args.job, args.set or (), args.out)
+    try:
+        job = load_job(args.job, args.set or (), args.out)
+    except ConfigError:
+        if _is_dataset_job(args):
+            raise ConfigError(f"{args.job}: a dataset job (images, count): write its pairs with "
+                              f"`vrtorch dataset {args.job}`") from None
+        raise
     return job, shard, shard_tasks(job.tasks, shard)
+
+
+def _is_dataset_job(args) -> bool:
+    from vrtorch.data.dataset_job import load_dataset_job
+
+    try:
+        load_dataset_job(args.job, args.set or (), args.out)
+    except VrtorchError:
+        return False
+    return True
 
 
 def cmd_validate(args) -> int:

@@ -359,6 +359,15 @@ def test_bad_override_and_shard_exit_2(photos, tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.parametrize("command", ["run", "validate"])
+def test_run_and_validate_point_a_dataset_job_to_vrtorch_dataset(command, capsys, tmp_path):
+    assert main([command, "builtin:training-pairs", "-o", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == ("vrtorch: error: builtin:training-pairs: a dataset job (images, count): write its "
+                   "pairs with `vrtorch dataset builtin:training-pairs`")
+    assert not (tmp_path / "out").exists()
+
+
 def test_builtin_dataset_examples_run(tmp_path):
     dataset_jobs = set()
     for name in builtin_names("jobs"):
