@@ -246,8 +246,24 @@ def _load_job(args):
     from vrtorch.jobs.tasks import parse_shard, shard_tasks
 
     shard = parse_shard(args.shard) if args.shard else None
-    job = load_job(args.job, args.set or (), args.out)
+    try:
+        job = load_job(args.job, args.set or (), args.out)
+    except ConfigError:
+        if _is_dataset_job(args):
+            raise ConfigError(f"{args.job}: a dataset job (images, count): write its pairs with "
+                              f"`vrtorch dataset {args.job}`") from None
+        raise
     return job, shard, shard_tasks(job.tasks, shard)
+
+
+def _is_dataset_job(args) -> bool:
+    from vrtorch.data.dataset_job import load_dataset_job
+
+    try:
+        load_dataset_job(args.job, args.set or (), args.out)
+    except VrtorchError:
+        return False
+    return True
 
 
 def cmd_validate(args) -> int:
@@ -275,6 +291,20 @@ def cmd_run(args) -> int:
     print(summary.table(len(tasks)))
     if folder is not None:
         _psf_cache(args).prune(CACHE_FOLDER_BYTES)
+    return summary.exit_code
+
+
+def cmd_dataset(args) -> int:
+    from vrtorch.data.dataset_job import load_dataset_job, run_dataset, sample_table
+    from vrtorch.jobs.tasks import parse_shard, shard_tasks
+
+    shard = parse_shard(args.shard) if args.shard else None
+    job = load_dataset_job(args.job, args.set or (), args.out)
+    if args.dry_run:
+        print(sample_table(job, shard_tasks(job.samples, shard), estimate=True))
+        return 0
+    summary = run_dataset(job, shard=shard, workers=args.workers, quiet=args.quiet)
+    print(summary.table(len(shard_tasks(job.samples, shard))))
     return summary.exit_code
 
 
@@ -381,6 +411,15 @@ def build_parser() -> argparse.ArgumentParser:
                         "$VRTORCH_CACHE_DIR, else $XDG_CACHE_HOME/vrtorch or ~/.cache/vrtorch)")
     j.add_argument("--no-cache", action="store_true", help="keep PSFs in memory only, for this run")
     j.set_defaults(run=cmd_run)
+
+    d = sub.add_parser("dataset", help="write sharp and aberrated training pairs (a dataset job file), "
+                                       "resumably (docs/training_data.md)")
+    _job_arguments(d)
+    d.add_argument("--dry-run", action="store_true",
+                   help="print the first samples, the counts and an estimate; render nothing")
+    d.add_argument("--workers", type=_integer, default=1,
+                   help="local worker processes (threads split so that workers x threads <= cores)")
+    d.set_defaults(run=cmd_dataset)
 
     v = sub.add_parser("validate", help="check a job file and print its tasks; render nothing")
     _job_arguments(v)
