@@ -90,3 +90,19 @@ def test_bad_arguments():
         layered_scene("window", width=8)
     with pytest.raises(ArgumentError, match="margin_px: expected an integer"):
         layered_scene("window", margin_px=-1)
+
+
+def test_planes_of_view_give_back_their_pinhole_view():
+    from vrtorch.scenes import get_scene
+    from vrtorch.scenes.layered import pinhole_view, planes_of_view
+
+    room = get_scene("room", width=96)
+    planes = planes_of_view(room.image, room.depth_m, 10)
+    distances = [p.distance_m for p in planes]
+    assert distances == sorted(set(room.depth_m.flatten().tolist()), reverse=True)
+    image, depth = pinhole_view(planes, 96, room.image.shape[-2])
+    assert torch.equal(image, room.image) and torch.equal(depth, room.depth_m)
+    # Beyond the frame the textures are reflections of it.
+    assert torch.equal(planes[0].colour[:, 10:-10, 9], planes[0].colour[:, 10:-10, 11])
+    with pytest.raises(ArgumentError, match="margin_px"):
+        planes_of_view(room.image, room.depth_m, -1)

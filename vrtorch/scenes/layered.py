@@ -35,12 +35,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor
 
 from vrtorch.errors import ArgumentError, ShapeError, check_choice
 from vrtorch.scenes.textures import disk_mask, text_mask, tinted_texture
 
-__all__ = ["Plane", "LayeredScene", "pinhole_view", "near_to_far", "plane_margin",
+__all__ = ["Plane", "LayeredScene", "pinhole_view", "planes_of_view", "near_to_far", "plane_margin",
            "layered_scene", "LAYERED_SCENES"]
 
 
@@ -151,6 +152,40 @@ def pinhole_view(planes, width: int, height: int) -> tuple[Tensor, Tensor]:
         best = torch.maximum(best, visible)
         transmit = transmit * (1 - a)
     return image[None], depth[None, None]
+
+
+def planes_of_view(image: Tensor, depth_m: Tensor, margin_px: int) -> tuple[Plane, ...]:
+    """A view whose depth map takes a few distinct values (a scene of
+    fronto-parallel planes seen through a pinhole, such as the built-in
+    ``room``) as planes, one per distance, far first: each plane's colour is
+    the image and its alpha the pixels at its distance, both extended
+    ``margin_px`` beyond the frame by reflection (``render``'s own borders).
+
+    Content hidden behind nearer planes is absent (alpha 0), so the truth of
+    these planes is that of any scene with this pinhole view on exactly the
+    pixels it marks ``determined``. ``pinhole_view`` of the result gives back
+    ``image`` and ``depth_m``.
+
+    Args:
+        image: (1, C, H, W) linear light; depth_m: (1, 1, H, W) metres (> 0, ``inf`` allowed).
+        margin_px: texture margin, pixels (>= 0).
+    """
+    if image.ndim != 4 or image.shape[0] != 1:
+        raise ShapeError("image", "(1, C, H, W)", image.shape)
+    if tuple(depth_m.shape) != (1, 1, *image.shape[-2:]):
+        raise ShapeError("depth_m", f"(1, 1, {image.shape[-2]}, {image.shape[-1]})", depth_m.shape)
+    if not (isinstance(margin_px, int) and 0 <= margin_px <= 4096):
+        raise ArgumentError(f"margin_px: expected an integer in [0, 4096] pixels, got {margin_px!r}")
+    mode = "reflect" if margin_px < min(image.shape[-2:]) else "replicate"
+    pad = (margin_px,) * 4
+
+    def grow(t: Tensor) -> Tensor:
+        return F.pad(t, pad, mode=mode)[0] if margin_px else t[0]
+
+    colour = grow(image)
+    distances = sorted(set(depth_m.flatten().tolist()), reverse=True)
+    return tuple(Plane(d, colour, grow((depth_m == d).to(image.dtype))[0], f"{d:g} m")
+                 for d in distances)
 
 
 @dataclass(frozen=True, eq=False)
