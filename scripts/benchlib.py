@@ -43,3 +43,31 @@ def cpu_name() -> str:
     except (OSError, StopIteration):
         pass
     return cpu
+
+
+def load_average() -> float:
+    """The 1-minute load average (what every table reports beside its timings)."""
+    import os
+
+    return os.getloadavg()[0]
+
+
+def replace_section(path, heading: str, text: str) -> None:
+    """Replace the Markdown section that starts with the line ``heading``
+    (``## Title``) up to the next heading of the same level in ``path``, or
+    append it; the rest of the file stays as it is."""
+    import re
+    from pathlib import Path
+
+    path = Path(path)
+    level = heading.split(" ", 1)[0]
+    body = heading + "\n\n" + text.strip() + "\n"
+    old = path.read_text() if path.exists() else "# Benchmarks\n"
+    m = re.search(rf"^{re.escape(heading)}[ \t]*\n", old, flags=re.M)
+    if m is None:
+        new = old.rstrip("\n") + "\n\n" + body
+    else:
+        nxt = re.search(rf"^{level} ", old[m.end():], flags=re.M)
+        end = m.end() + nxt.start() if nxt else len(old)
+        new = old[:m.start()] + body + ("\n" + old[end:] if nxt else "")
+    path.write_text(new)

@@ -1,4 +1,5 @@
 """Benchmark scripts run end to end in their quick mode (no timing assertions)."""
+import csv
 import json
 import os
 import subprocess
@@ -55,3 +56,37 @@ def test_bench_jobs_quick(tmp_path):
     rack = data["rack_focus"]
     assert rack["slices_built_by_frames"] == 0 and len(rack["per_frame_s"]) == rack["frames"] == 3
     assert data["overhead"]["tasks"] == 8
+
+
+def test_bench_time_vs_error_quick(tmp_path):
+    run_quick("bench_time_vs_error.py", tmp_path, timeout=300)
+    table = (tmp_path / "bench_time_vs_error.md").read_text()
+    for scene in ("three-planes", "window", "white-over-black", "room"):
+        assert f"## {scene}" in table
+    assert "### The presets against the measured front" in table
+    assert (tmp_path / "time_vs_error.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with open(tmp_path / "time_vs_error.csv") as f:
+        rows = list(csv.DictReader(f))
+    methods = {r["method"] for r in rows if r["scene"] == "window"}
+    assert {"draft", "default", "high", "seed exact", "kornia fft_conv", "FFT floor"} <= methods
+    scored = [r for r in rows if r["kind"] != "floor"]
+    assert all(float(r["time_s"]) > 0 and r["psnr_determined"] for r in scored)
+
+
+def test_bench_scaling_quick(tmp_path):
+    run_quick("bench_scaling.py", tmp_path, timeout=300)
+    table = (tmp_path / "bench_scaling.md").read_text()
+    for heading in ("## 1. Image size", "## 2. Batch size", "## 3. Number of used layers",
+                    "## 4. PSF width and convolution path"):
+        assert heading in table
+    with open(tmp_path / "bench_scaling.csv") as f:
+        parts = {r["part"] for r in csv.DictReader(f)}
+    assert parts == {"size", "batch", "layers", "psf_width", "render_psf_width"}
+    assert (tmp_path / "scaling.png").stat().st_size > 0
+
+
+def test_bench_seed_table1_quick(tmp_path):
+    run_quick("bench_seed_table1.py", tmp_path, timeout=300)
+    with open(tmp_path / "bench_seed_table1.csv") as f:
+        rows = [r["row"] for r in csv.DictReader(f)]
+    assert rows == ["DPSFs", "figure 1", "figure 4", "figure 5a", "figure 5b", "rack 6a", "rack 6b", "rack 6c"]
