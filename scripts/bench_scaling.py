@@ -322,8 +322,8 @@ def main(argv=None) -> int:
            "layers_size": (256, 192) if quick else (512, 384),
            "layer_counts": [1, 4] if quick else [1, 2, 4, 8, 16, 26],
            "crop": 128 if quick else 512, "widths": [3, 9, 33] if quick else [3, 5, 7, 9, 11, 15, 21, 31, 63, 127, 255],
-           "direct_max": 33 if quick else 63,
-           "render_widths": [9, 41] if quick else [9, 31, 63, 127, 191, 255]}
+           "direct_max": 33 if quick else 31,
+           "render_widths": [9, 41] if quick else [9, 31, 63, 127, 191]}
     torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
     args.out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()

@@ -25,7 +25,8 @@ used as it stands; the per-figure rows below are rebuilt from it:
   ``MAX_LAYERS`` layers, RGB.
 
 vrtorch is timed with its PSFs built in the call ("cold", a fresh eye) and
-from a cache ("warm"), best of ``--repeat``, on this machine; the seed's
+from a cache ("warm"), best of ``--repeat`` (rack-focus frames: one run
+each), on this machine; the seed's
 figures are from its 2002 Pentium 4.
 
     .venv/bin/python scripts/bench_seed_table1.py            # about a minute
@@ -144,11 +145,11 @@ def main(argv=None) -> int:
     spacing = max(2.91e-4 / (aperture_mm * 1e-3), 0.9 / (MAX_LAYERS - 2))
     cam = ThinLens(100.0, 2.8, math.inf, 36.0)
     cache = PSFCache()
-    for row, focus_m in RACK:
+    for row, focus_m in RACK:  # one run each: a frame takes seconds
         kw = dict(fov_deg=23.0, accommodation=1 / focus_m, layer_spacing=spacing, channels="rgb")
-        t_cold, cold = best(lambda: vrtorch.render(scene.image, rack_depth, cam, **kw), repeat)
+        t_cold, cold = best(lambda: vrtorch.render(scene.image, rack_depth, cam, **kw), 1)
         vrtorch.render(scene.image, rack_depth, cam, psf_cache=cache, **kw)
-        t_warm, _ = best(lambda: vrtorch.render(scene.image, rack_depth, cam, psf_cache=cache, **kw), repeat)
+        t_warm, _ = best(lambda: vrtorch.render(scene.image, rack_depth, cam, psf_cache=cache, **kw), 1)
         r = cold.report
         widest = max(layer.psf_size for layer in r.layers)
         rows.append([f"rack focus {row}", f"100 mm f/2.8 at {focus_m:g} m", f"{RW}x{RH}",

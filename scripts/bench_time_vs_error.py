@@ -79,17 +79,15 @@ SETTINGS = {
     "step 0.5 px": {"step_px": 0.5}, "step 1 px": {"step_px": 1.0}, "step 4 px": {"step_px": 4.0},
     "step 8 px": {"step_px": 8.0},
     "hard layers": {"assignment": "hard"},
-    "10k rays": {"rays": 10_000}, "100k rays": {"rays": 100_000}, "250k rays": {"rays": 250_000},
-    "4M rays": {"rays": 4_000_000},
+    "10k rays": {"rays": 10_000}, "100k rays": {"rays": 100_000}, "4M rays": {"rays": 4_000_000},
     "wave optics": {"method": "wave"},
-    "crop 0.99": {"crop": 0.99}, "crop 0.995": {"crop": 0.995}, "crop 0.9999": {"crop": 0.9999},
-    "coarse grid from r 8": {"lowres": 4}, "coarse grid from r 16": {"lowres": 8},
-    "coarse grid from r 32": {"lowres": 16},
-    "draft, 1M rays": {"quality": "draft", "rays": 1_000_000},
-    "default, 250k rays, crop 0.995": {"rays": 250_000, "crop": 0.995},
+    "crop 0.99": {"crop": 0.99}, "crop 0.9999": {"crop": 0.9999},
+    "coarse grid from r 8": {"lowres": 4}, "coarse grid from r 32": {"lowres": 16},
+    "step 1 px, 100k rays": {"step_px": 1.0, "rays": 100_000},
 }
 QUICK_SETTINGS = ("draft", "default", "high", "step 4 px", "hard layers", "10k rays", "crop 0.99",
                   "coarse grid from r 8")
+TIMES = ("built", "cached")  # PSFs built in the call (a fresh eye), or already at hand
 BASELINES = ("seed exact", "kornia fft_conv")
 
 
@@ -127,6 +125,10 @@ def cases(width: int | None) -> list[Case]:
     out.append(Case("room", planes_of_view(image, depth, W // 6), hoa_eye(), 0.0, ROOM_FOV_DEG, W, H,
                     "the room's six planes at 0.3 m .. inf (bench_render), 5.7 mm pupil, "
                     "Thibos mean HOA, relaxed"))
+    # The same at a 4x finer pitch, the seed's 1024 px one: PSFs up to ~127 px wide.
+    out.append(Case("room, wide PSFs", planes_of_view(image, depth, W // 3), hoa_eye(), 0.0,
+                    ROOM_FOV_DEG / 4, W, H, "the room at the pitch of bench_render's 1024 px run "
+                    "(PSFs up to ~127 px), 5.7 mm pupil, Thibos mean HOA, relaxed"))
     return out
 
 
@@ -153,7 +155,8 @@ def vrtorch_fn(case: Case, image, depth, setting: dict):
             plan = replace(plan, crop_energy=setting["crop"])
         if "lowres" in setting:
             plan = replace(plan, lowres_radius=setting["lowres"])
-        return render_plan(replace(plan, psf_request=request), image, depth, case.eye)
+        r = render_plan(replace(plan, psf_request=request), image, depth, case.eye)
+        return r.image, r.report.psf_seconds, r.report
     return run
 
 
@@ -161,17 +164,21 @@ def baseline_fns(case: Case, image, depth, spacing: float) -> dict:
     pixel_arcmin = pixel_arcmin_for(case.fov_deg, case.width)
 
     def seed():
-        return seed_layers(image, depth, case.eye, fov_deg=case.fov_deg, layer_spacing=spacing,
-                           accommodation=case.accommodation, fill=True, channels="mono", rays=SEED_RAYS,
-                           splat="nearest")
+        t = {}
+        out = seed_layers(image, depth, case.eye, fov_deg=case.fov_deg, layer_spacing=spacing,
+                          accommodation=case.accommodation, fill=True, channels="mono", rays=SEED_RAYS,
+                          splat="nearest", timings=t)
+        return out, t["psf"], None
 
     def kornia():
+        t0 = time.perf_counter()
         ks = layer_census(layer_coordinate(proximity_map(depth), 0.0, spacing), True)[0]
         st = psf_stack(case.eye.to(image.dtype), [k * spacing for k in ks], pixel_arcmin,
                        accommodation=case.accommodation, rays=QUALITY["default"].rays, channels="mono",
                        seed=0, chromatic_aberration=True)
         psfs = {k: crop_slice(st.psf[i], QUALITY["default"].crop_energy) for i, k in enumerate(ks)}
-        return baseline_render(image, depth, psfs, spacing=spacing)
+        t_psf = time.perf_counter() - t0
+        return baseline_render(image, depth, psfs, spacing=spacing), t_psf, None
     return {"seed exact": seed, "kornia fft_conv": kornia}
 
 
@@ -188,6 +195,7 @@ def fft_floor_fn(plan, C: int):
     def run():
         for (n1, n2), x in data.items():
             torch.fft.irfft2(torch.fft.rfft2(x), s=(n1, n2))
+        return None, 0.0, None
     return run, sum(shapes.values()), len(plan.layers)
 
 
@@ -212,7 +220,7 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="tiny frames, few settings, one round (tests)")
     ap.add_argument("--width", type=int, default=None, help="frame width (default: each scene's, room 256)")
     ap.add_argument("--samples", type=int, default=None, help="pupil samples of the truth (default 2048)")
-    ap.add_argument("--repeat", type=int, default=None, help="timed rounds (default 3)")
+    ap.add_argument("--repeat", type=int, default=None, help="timed rounds (default 5)")
     ap.add_argument("--out", type=Path, default=Path("bench_out"))
     ap.add_argument("--docs", type=Path, default=None,
                     help="Markdown file whose 'Time against error' section to write (default "
@@ -221,7 +229,7 @@ def main(argv=None) -> int:
     quick = args.quick
     width = args.width or (64 if quick else None)
     samples = args.samples or (64 if quick else 2048)
-    repeat = args.repeat or (1 if quick else 3)
+    repeat = args.repeat or (1 if quick else 5)
     settings = {k: SETTINGS[k] for k in (QUICK_SETTINGS if quick else SETTINGS)}
     torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
     args.out.mkdir(parents=True, exist_ok=True)
@@ -233,7 +241,8 @@ def main(argv=None) -> int:
     rep.say(f"{cpu_name()}, torch {torch.__version__}, {torch.get_num_threads()} threads, "
             f"{time.strftime('%Y-%m-%d %H:%M')}; load average (1 min) at the start {load_average():.2f}. "
             f"Truth: render_planes_reference, {samples} pupil samples (4 replicates), mono PSFs; "
-            f"every method mono PSFs on the RGB pinhole view.")
+            f"every method mono PSFs on the RGB pinhole view. Times: 'built' with the PSFs built in the "
+            f"call (a fresh eye), 'cached' the same run less its PSF building (PSFs at hand).")
     rep.say()
 
     runs = []  # one per case: inputs, truth, callables
@@ -246,97 +255,108 @@ def main(argv=None) -> int:
         image, depth = truth.pinhole, truth.depth_m
         fns = {name: vrtorch_fn(case, image, depth, s) for name, s in settings.items()}
         first = {name: fn() for name, fn in fns.items()}  # warm-up round, scored
-        spacing = first["default"].report.spacing
+        spacing = first["default"][2].spacing
         base = baseline_fns(case, image, depth, spacing)
-        images = {name: r.image for name, r in first.items()}
-        images.update({name: fn() for name, fn in base.items()})
-        floor, floor_channels, floor_layers = fft_floor_fn(first["default"].report.plan, image.shape[1])
+        first.update({name: fn() for name, fn in base.items()})
+        floor, floor_channels, floor_layers = fft_floor_fn(first["default"][2].plan, image.shape[1])
         floor()
         fns.update(base)
         fns["FFT floor"] = floor
-        runs.append({"case": case, "truth": truth, "t_truth": t_truth, "fns": fns, "first": first,
-                     "scores": {name: score(img, truth) for name, img in images.items()},
-                     "times": {name: [] for name in fns},
-                     "floor": (floor_channels, floor_layers)})
+        print(f"[{time.perf_counter() - t_start:.0f} s] {case.name}: truth {t_truth:.0f} s, scored",
+              file=sys.stderr, flush=True)
+        runs.append({"case": case, "truth": truth, "t_truth": t_truth, "fns": fns,
+                     "reports": {name: v[2] for name, v in first.items()},
+                     "scores": {name: score(v[0], truth) for name, v in first.items()},
+                     "times": {name: [] for name in fns}, "floor": (floor_channels, floor_layers)})
     load0 = load_average()
-    for _ in range(repeat):
+    for i in range(repeat):
+        print(f"[{time.perf_counter() - t_start:.0f} s] timed round {i + 1} of {repeat}", file=sys.stderr, flush=True)
         for run in runs:
             for name, fn in run["fns"].items():
                 t0 = time.perf_counter()
-                fn()
-                run["times"][name].append(time.perf_counter() - t0)
+                psf = fn()[1]
+                dt = time.perf_counter() - t0
+                run["times"][name].append((dt, dt - psf))
     load1 = load_average()
-    rep.say(f"Timed rounds: {repeat}, load average (1 min) {load0:.2f} before and {load1:.2f} after.")
+    rep.say(f"Timed rounds: {repeat} (best of them), load average (1 min) {load0:.2f} before and "
+            f"{load1:.2f} after.")
     rep.say()
 
     methods = list(settings) + list(BASELINES)
     rows_csv = []
     for run in runs:
-        case, truth = run["case"], run["truth"]
-        best = {k: min(v) for k, v in run["times"].items()}
+        run["best"] = {k: {t: min(v[i] for v in vs) for i, t in enumerate(TIMES)} for k, vs in run["times"].items()}
+    for run in runs:
+        case, truth, best = run["case"], run["truth"], run["best"]
         rep.say(f"## {case.name}: {case.description}")
         rep.say()
+        r0 = run["reports"]["default"]
         rep.say(f"{case.width}x{case.height} px at {truth.pixel_arcmin:.3f} arcmin/px, accommodation "
-                f"{case.accommodation:.3g} D; truth {run['t_truth']:.0f} s, noise RMS {truth.noise_rms:.1e}; "
-                f"FFT floor {1e3 * best['FFT floor']:.1f} ms ({run['floor'][0]} channel transforms, "
+                f"{case.accommodation:.3g} D, widest PSF at default {max(lr.psf_size for lr in r0.layers)} px; "
+                f"truth {run['t_truth']:.0f} s, noise RMS {truth.noise_rms:.1e}; FFT floor "
+                f"{1e3 * best['FFT floor']['built']:.1f} ms ({run['floor'][0]} channel transforms, "
                 f"{run['floor'][1]} layers of the default plan).")
         rep.say()
         rows = []
         for name in methods:
-            s = run["scores"][name]
-            r = run["first"].get(name)
-            layers = len(r.report.layers) if r else ""
-            psf_s = f"{1e3 * r.report.psf_seconds:.0f}" if r else ""
-            spacing = f"{r.report.spacing:.3f}" if r else f"{run['first']['default'].report.spacing:.3f}"
-            rows.append([name, f"{1e3 * best[name]:.0f}", psf_s, layers, spacing]
-                        + [f"{s[g]['psnr']:.1f} / {s[g]['max']:.3f}" for g in REGIONS])
+            s, r = run["scores"][name], run["reports"][name]
+            layers = len(r.layers) if r else ""
+            paths = ", ".join(sorted({lr.path for lr in r.layers})) if r else ""
+            spacing = (r or r0).spacing
+            rows.append([name, f"{1e3 * best[name]['built']:.0f}", f"{1e3 * best[name]['cached']:.0f}", layers,
+                         paths, f"{spacing:.3f}"] + [f"{s[g]['psnr']:.1f} / {s[g]['max']:.3f}" for g in REGIONS])
             rows_csv.append({"scene": case.name, "method": name,
                              "kind": "baseline" if name in BASELINES else "vrtorch",
-                             "time_s": best[name], "times_s": " ".join(f"{t:.4f}" for t in run["times"][name]),
-                             "psf_s": r.report.psf_seconds if r else "", "layers": layers,
-                             "spacing_d": r.report.spacing if r else "",
+                             "time_built_s": best[name]["built"], "time_cached_s": best[name]["cached"],
+                             "times_built_s": " ".join(f"{t[0]:.4f}" for t in run["times"][name]),
+                             "layers": layers, "paths": paths, "spacing_d": spacing,
                              **{f"psnr_{g.replace(' ', '_')}": s[g]["psnr"] for g in s},
                              **{f"max_{g.replace(' ', '_')}": s[g]["max"] for g in s}})
-        rows_csv.append({"scene": case.name, "method": "FFT floor", "kind": "floor", "time_s": best["FFT floor"],
-                         "times_s": " ".join(f"{t:.4f}" for t in run["times"]["FFT floor"])})
-        rep.table(["method", "ms (best)", "PSF ms", "layers", "spacing D"]
+        rows_csv.append({"scene": case.name, "method": "FFT floor", "kind": "floor",
+                         "time_built_s": best["FFT floor"]["built"], "time_cached_s": best["FFT floor"]["cached"],
+                         "times_built_s": " ".join(f"{t[0]:.4f}" for t in run["times"]["FFT floor"])})
+        rep.table(["method", "ms, PSFs built", "ms, cached", "layers", "paths", "spacing D"]
                   + [f"{g}: dB / max" for g in REGIONS], rows)
 
     # Over the scenes: summed time, mean PSNR and worst max error per region.
-    total = {m: sum(min(run["times"][m]) for run in runs) for m in methods + ["FFT floor"]}
+    total = {t: {m: sum(run["best"][m][t] for run in runs) for m in methods + ["FFT floor"]} for t in TIMES}
     mean = {m: {g: sum(run["scores"][m][g]["psnr"] for run in runs) / len(runs) for g in REGIONS}
             for m in methods}
     worst = {m: {g: max(run["scores"][m][g]["max"] for run in runs) for g in REGIONS} for m in methods}
-    fronts = {g: pareto([(total[m], mean[m][g], m) for m in methods]) for g in REGIONS}
+    fronts = {(t, g): pareto([(total[t][m], mean[m][g], m) for m in methods]) for t in TIMES for g in REGIONS}
     rep.say(f"## All {len(runs)} scenes: summed best time, mean PSNR and worst max error")
     rep.say()
     rows = []
-    for m in sorted(methods, key=lambda m: total[m]):
-        on = ", ".join(g for g in REGIONS if any(p[2] == m for p in fronts[g]))
-        rows.append([m, f"{1e3 * total[m]:.0f}", f"{total[m] / total['default']:.2f}"]
+    for m in sorted(methods, key=lambda m: total["built"][m]):
+        on = "; ".join(f"{t}: " + ", ".join(g for g in REGIONS if any(p[2] == m for p in fronts[t, g]))
+                       for t in TIMES if any(any(p[2] == m for p in fronts[t, g]) for g in REGIONS))
+        rows.append([m, f"{1e3 * total['built'][m]:.0f}", f"{1e3 * total['cached'][m]:.0f}",
+                     f"{total['built'][m] / total['built']['default']:.2f}"]
                     + [f"{mean[m][g]:.1f} / {worst[m][g]:.3f}" for g in REGIONS] + [on or "-"])
-    rep.table(["method", "ms (sum)", "time / default"] + [f"{g}: dB / max" for g in REGIONS]
-              + ["on the front of"], rows)
-    rep.say(f"FFT floor (the default plans' bare FFTs): {1e3 * total['FFT floor']:.0f} ms summed, "
-            f"{total['FFT floor'] / total['default']:.2f} of default's time.")
+    rep.table(["method", "ms (sum), PSFs built", "ms (sum), cached", "built / default"]
+              + [f"{g}: dB / max" for g in REGIONS] + ["on the front of"], rows)
+    rep.say(f"FFT floor (the default plans' bare FFTs): {1e3 * total['built']['FFT floor']:.0f} ms summed, "
+            f"{total['built']['FFT floor'] / total['cached']['default']:.2f} of default's time with PSFs cached.")
     rep.say()
 
     rep.say("### The presets against the measured front")
     rep.say()
     rows, checks = [], {}
     for q in ("draft", "default", "high"):
-        cells = [q, f"{1e3 * total[q]:.0f}"]
-        for g in REGIONS:
-            pts = [(total[m], mean[m][g], m) for m in methods]
-            t_front, who = front_time_at(pts, mean[q][g])
-            ratio = total[q] / t_front
-            checks[(q, g)] = ratio
-            cells.append(f"{mean[q][g]:.1f} dB: {1e3 * t_front:.0f} ms ({who}), x{ratio:.2f}")
-        rows.append(cells)
-    rep.table(["preset", "ms (sum)"] + [f"{g}: fastest at its PSNR, preset / fastest" for g in REGIONS], rows)
-    ok = all(checks[("default", g)] <= 1.10 for g in REGIONS)
-    ratios = ", ".join(f"{g} {checks['default', g]:.2f}" for g in REGIONS)
-    rep.say(f"Default within 10% of the front's time at its error: {'yes' if ok else 'NO'} (ratios {ratios}).")
+        for t in TIMES:
+            cells = [q, t, f"{1e3 * total[t][q]:.0f}"]
+            for g in REGIONS:
+                t_front, who = front_time_at([(total[t][m], mean[m][g], m) for m in methods], mean[q][g])
+                checks[q, t, g] = total[t][q] / t_front
+                cells.append(f"{mean[q][g]:.1f} dB: {1e3 * t_front:.0f} ms ({who}), x{checks[q, t, g]:.2f}")
+            rows.append(cells)
+    rep.table(["preset", "time", "ms (sum)"] + [f"{g}: fastest at its PSNR, preset / fastest" for g in REGIONS],
+              rows)
+    for t in TIMES:
+        ok = all(checks["default", t, g] <= 1.10 for g in REGIONS)
+        ratios = ", ".join(f"{g} {checks['default', t, g]:.2f}" for g in REGIONS)
+        rep.say(f"Default within 10% of the front's time at its error, PSFs {t}: {'yes' if ok else 'NO'} "
+                f"(ratios {ratios}).")
     rep.say()
 
     rep.say(f"Total {time.perf_counter() - t_start:.0f} s; load average (1 min) at the end {load_average():.2f}.")
@@ -356,26 +376,28 @@ def main(argv=None) -> int:
 
 
 def plot(path: Path, methods, total, mean, fronts, n_cases: int) -> None:
-    fig, axes = plt.subplots(1, len(REGIONS), figsize=(5.2 * len(REGIONS), 4.8))
-    for ax, g in zip(axes, REGIONS):
-        for m in methods:
-            base = m in BASELINES
-            preset = m in ("draft", "default", "high")
-            ax.semilogx(total[m], mean[m][g], "s" if base else ("*" if preset else "o"),
-                        ms=9 if preset else 5, color="tab:red" if base else ("tab:green" if preset else "tab:blue"))
-            ax.annotate(m, (total[m], mean[m][g]), fontsize=6, xytext=(3, 2), textcoords="offset points")
-        f = fronts[g]
-        ax.step([p[0] for p in f], [p[1] for p in f], where="post", color="k", lw=1, alpha=0.6,
-                label="Pareto front")
-        ax.axvline(total["FFT floor"], color="grey", ls=":", lw=1, label="FFT floor (default plans)")
-        ax.set_xlabel(f"time, s (sum of best over {n_cases} scenes, PSFs built)")
-        ax.set_ylabel(f"mean PSNR, dB ({g})")
-        ax.set_title(f"{g} pixels")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7, loc="lower right")
+    fig, axes = plt.subplots(len(TIMES), len(REGIONS), figsize=(5.2 * len(REGIONS), 4.4 * len(TIMES)))
+    for row, t in zip(axes, TIMES):
+        for ax, g in zip(row, REGIONS):
+            for m in methods:
+                base = m in BASELINES
+                preset = m in ("draft", "default", "high")
+                ax.semilogx(total[t][m], mean[m][g], "s" if base else ("*" if preset else "o"),
+                            ms=10 if preset else 5,
+                            color="tab:red" if base else ("tab:green" if preset else "tab:blue"))
+                ax.annotate(m, (total[t][m], mean[m][g]), fontsize=6, xytext=(3, 2), textcoords="offset points")
+            f = fronts[t, g]
+            ax.step([p[0] for p in f], [p[1] for p in f], where="post", color="k", lw=1, alpha=0.6,
+                    label="Pareto front")
+            ax.axvline(total["built"]["FFT floor"], color="grey", ls=":", lw=1, label="FFT floor (default plans)")
+            ax.set_xlabel(f"time, s (sum of best over {n_cases} scenes, PSFs {t})")
+            ax.set_ylabel(f"mean PSNR, dB ({g})")
+            ax.set_title(f"{g} pixels, PSFs {t}")
+            ax.grid(True, which="both", alpha=0.3)
+            ax.legend(fontsize=7, loc="lower right")
     fig.suptitle("vrtorch settings (blue), presets (green stars), seed exact and kornia baselines (red)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
 
 

@@ -70,7 +70,7 @@ def test_bench_time_vs_error_quick(tmp_path):
     methods = {r["method"] for r in rows if r["scene"] == "window"}
     assert {"draft", "default", "high", "seed exact", "kornia fft_conv", "FFT floor"} <= methods
     scored = [r for r in rows if r["kind"] != "floor"]
-    assert all(float(r["time_s"]) > 0 and r["psnr_determined"] for r in scored)
+    assert all(float(r["time_built_s"]) > 0 and r["psnr_determined"] for r in scored)
 
 
 def test_bench_scaling_quick(tmp_path):

@@ -15,6 +15,7 @@ pupil samples, each ray counted in its nearest histogram cell:
 from __future__ import annotations
 
 import math
+import time
 
 import kornia
 import torch
@@ -35,7 +36,7 @@ __all__ = ["seed_layers", "seed_psfs"]
 def seed_layers(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, layer_spacing: float,
                 accommodation: float = 0.0, pupil_mm: float | None = None, fill: bool = False,
                 channels: str | None = None, rays: int = 1_000_000, seed: int = 0,
-                splat: str = "bilinear") -> Tensor:
+                splat: str = "bilinear", timings: dict | None = None) -> Tensor:
     """Seed-style layered blur of one image.
 
     Args:
@@ -48,6 +49,7 @@ def seed_layers(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, layer
         rays, seed: PSF ray count and seed.
         splat: ``"bilinear"`` (vrtorch's ``psf_stack``) or ``"nearest"``
             (the seed's histograms, :func:`seed_psfs`; mono only).
+        timings: if given, ``timings["psf"]`` is set to the seconds spent building PSFs.
 
     Returns:
         (1, C, H, W).
@@ -64,6 +66,7 @@ def seed_layers(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, layer
     k_of = torch.round((proximity_map(depth_m.to(image.dtype)) - anchor) / layer_spacing)[0, 0]
     ks = [int(k) for k in torch.unique(k_of).tolist()]  # ascending: far first
     proximities = [anchor + k * layer_spacing for k in ks]
+    t0 = time.perf_counter()
     if splat == "nearest":
         check_choice("channels", channels, ("mono",))
         stack = seed_psfs(wf, proximities, pixel_arcmin, accommodation=accommodation, rays=rays,
@@ -71,6 +74,8 @@ def seed_layers(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, layer
     else:
         stack = psf_stack(wf, proximities, pixel_arcmin, accommodation=accommodation, rays=rays,
                           channels=channels, seed=seed, chromatic_aberration=is_eye)
+    if timings is not None:
+        timings["psf"] = time.perf_counter() - t0
     r = stack.size // 2
     mode = "reflect" if r < min(H, W) else "replicate"
     padded = F.pad(image, (r,) * 4, mode=mode)[0] if r else image[0]
