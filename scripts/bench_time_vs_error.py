@@ -2,15 +2,18 @@
 """Render time against error, measured against the layered truth (issue 9, items 3 and 4).
 
 Scenes: the built-in layered scenes (``vrtorch.bench.occlusion``: three
-planes, window, white over black) and the built-in ``room`` (its planes moved
-as in ``scripts/bench_render.py``, cut into planes by
-``vrtorch.scenes.layered.planes_of_view``), each seen by its case's eye with the
+planes, window, white over black), each seen by its case's eye with the
 Thibos 2002 mean higher-order aberrations (orders 3-4) added, so that ray
-PSFs are not the closed-form disk. Truth: ``render_planes_reference`` (its
+PSFs are not the closed-form disk; the three planes through the built-in
+keratoconic eye (strong coma); and the built-in ``room`` (its planes moved as
+in ``scripts/bench_render.py``, cut into planes by
+``vrtorch.scenes.layered.planes_of_view``) with the Thibos mean eye at 5.7 mm,
+at two pitches (PSFs up to ~30 and ~120 px). Truth: ``render_planes_reference`` (its
 noise is printed). Every setting renders the truth's pinhole view and depth
 map with PSFs built in the call (no cache: what a fresh eye costs); the
 settings sweep one knob at a time from quality ``default`` (layer spacing as
-a blur-diameter step in pixels, soft or hard layers, ray count, rays or wave
+a blur-diameter step in pixels, set directly, without the preset's cap on
+the number of layers; soft or hard layers, ray count, rays or wave
 optics, PSF crop energy, the coarser-grid path for wide PSFs) plus the three
 presets. Baselines, timed in the same rounds: the seed exactly (hard layers at
 the default spacing, 1M random rays, nearest-cell histograms, full PSFs,
@@ -52,6 +55,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchlib import Report, cpu_name, load_average, replace_section  # noqa: E402
 from bench_render import baseline_render, crop_slice, hoa_eye, seed_scene  # noqa: E402
 
+from vrtorch import load_patient  # noqa: E402
 from vrtorch.bench.baselines import seed_layers  # noqa: E402
 from vrtorch.bench.metrics import score  # noqa: E402
 from vrtorch.bench.occlusion import occlusion_cases  # noqa: E402
@@ -89,6 +93,8 @@ QUICK_SETTINGS = ("draft", "default", "high", "step 4 px", "hard layers", "10k r
                   "coarse grid from r 8")
 TIMES = ("built", "cached")  # PSFs built in the call (a fresh eye), or already at hand
 BASELINES = ("seed exact", "kornia fft_conv")
+QUICK_CASES = ("three-planes", "window", "room")
+QUICK_RAYS = 20_000
 
 
 @dataclass(frozen=True)
@@ -119,6 +125,12 @@ def cases(width: int | None) -> list[Case]:
         s = layered_scene(oc.scene, width=width, dtype=torch.float32)
         out.append(Case(oc.scene, s.planes, with_hoa(oc.eye()), oc.accommodation, s.fov_deg, s.width,
                         s.height, oc.description + ", Thibos mean HOA"))
+    # A strongly aberrated eye, where ray PSFs are far from disks.
+    s = layered_scene("three-planes", width=width, dtype=torch.float32)
+    kc = load_patient("builtin:keratoconus").wavefront
+    out.append(Case("three-planes, keratoconus", s.planes, kc, 0.0, s.fov_deg, s.width, s.height,
+                    f"the built-in keratoconic eye ({kc.pupil_mm:g} mm pupil, far point "
+                    f"{-1 / kc.refraction().M:.2f} m), relaxed"))
     W = width or 256
     H = max(64, round(W * 9 / 16))  # the built-in room is at least 64 px each way
     image, depth = seed_scene(W, H)
@@ -132,8 +144,9 @@ def cases(width: int | None) -> list[Case]:
     return out
 
 
-def vrtorch_fn(case: Case, image, depth, setting: dict):
-    """A callable rendering ``image`` with ``setting`` (PSFs built in the call)."""
+def vrtorch_fn(case: Case, image, depth, setting: dict, max_rays: int | None = None):
+    """A callable rendering ``image`` with ``setting`` (PSFs built in the call),
+    with at most ``max_rays`` rays if given (the quick smoke run)."""
     quality = setting.get("quality", "default")
     spacing = None
     if "step_px" in setting:
@@ -148,8 +161,8 @@ def vrtorch_fn(case: Case, image, depth, setting: dict):
         # Ray count, crop and coarse-grid threshold are preset values; the sweep sets them
         # on the plan (the fields render reads), one at a time.
         request = plan.psf_request
-        if "rays" in setting:
-            request = replace(request, rays=setting["rays"])
+        if "rays" in setting or max_rays:
+            request = replace(request, rays=min(setting.get("rays", request.rays), max_rays or math.inf))
         if "crop" in setting:
             request = replace(request, crop_energy=setting["crop"])
             plan = replace(plan, crop_energy=setting["crop"])
@@ -160,13 +173,13 @@ def vrtorch_fn(case: Case, image, depth, setting: dict):
     return run
 
 
-def baseline_fns(case: Case, image, depth, spacing: float) -> dict:
+def baseline_fns(case: Case, image, depth, spacing: float, rays: int) -> dict:
     pixel_arcmin = pixel_arcmin_for(case.fov_deg, case.width)
 
     def seed():
         t = {}
         out = seed_layers(image, depth, case.eye, fov_deg=case.fov_deg, layer_spacing=spacing,
-                          accommodation=case.accommodation, fill=True, channels="mono", rays=SEED_RAYS,
+                          accommodation=case.accommodation, fill=True, channels="mono", rays=rays,
                           splat="nearest", timings=t)
         return out, t["psf"], None
 
@@ -174,7 +187,7 @@ def baseline_fns(case: Case, image, depth, spacing: float) -> dict:
         t0 = time.perf_counter()
         ks = layer_census(layer_coordinate(proximity_map(depth), 0.0, spacing), True)[0]
         st = psf_stack(case.eye.to(image.dtype), [k * spacing for k in ks], pixel_arcmin,
-                       accommodation=case.accommodation, rays=QUALITY["default"].rays, channels="mono",
+                       accommodation=case.accommodation, rays=min(rays, QUALITY["default"].rays), channels="mono",
                        seed=0, chromatic_aberration=True)
         psfs = {k: crop_slice(st.psf[i], QUALITY["default"].crop_energy) for i, k in enumerate(ks)}
         t_psf = time.perf_counter() - t0
@@ -246,17 +259,18 @@ def main(argv=None) -> int:
     rep.say()
 
     runs = []  # one per case: inputs, truth, callables
-    for case in cases(width):
+    for case in [c for c in cases(width) if not quick or c.name in QUICK_CASES]:
         t0 = time.perf_counter()
         truth = render_planes_reference(case.planes, case.eye, fov_deg=case.fov_deg, width=case.width,
                                         height=case.height, accommodation=case.accommodation,
                                         samples=samples, channels="mono")
         t_truth = time.perf_counter() - t0
         image, depth = truth.pinhole, truth.depth_m
-        fns = {name: vrtorch_fn(case, image, depth, s) for name, s in settings.items()}
+        fns = {name: vrtorch_fn(case, image, depth, s, QUICK_RAYS if quick else None)
+               for name, s in settings.items()}
         first = {name: fn() for name, fn in fns.items()}  # warm-up round, scored
         spacing = first["default"][2].spacing
-        base = baseline_fns(case, image, depth, spacing)
+        base = baseline_fns(case, image, depth, spacing, QUICK_RAYS if quick else SEED_RAYS)
         first.update({name: fn() for name, fn in base.items()})
         floor, floor_channels, floor_layers = fft_floor_fn(first["default"][2].plan, image.shape[1])
         floor()
@@ -394,7 +408,7 @@ def plot(path: Path, methods, total, mean, fronts, n_cases: int) -> None:
             ax.set_ylabel(f"mean PSNR, dB ({g})")
             ax.set_title(f"{g} pixels, PSFs {t}")
             ax.grid(True, which="both", alpha=0.3)
-            ax.legend(fontsize=7, loc="lower right")
+            ax.legend(fontsize=7, loc="upper left")
     fig.suptitle("vrtorch settings (blue), presets (green stars), seed exact and kornia baselines (red)")
     fig.tight_layout()
     fig.savefig(path, dpi=100)

@@ -61,8 +61,8 @@ def test_bench_jobs_quick(tmp_path):
 def test_bench_time_vs_error_quick(tmp_path):
     run_quick("bench_time_vs_error.py", tmp_path, timeout=300)
     table = (tmp_path / "bench_time_vs_error.md").read_text()
-    for scene in ("three-planes", "window", "white-over-black", "room"):
-        assert f"## {scene}" in table
+    for scene in ("three-planes", "window", "room"):  # the quick run's scenes
+        assert f"## {scene}:" in table
     assert "### The presets against the measured front" in table
     assert (tmp_path / "time_vs_error.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with open(tmp_path / "time_vs_error.csv") as f:
