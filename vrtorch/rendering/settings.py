@@ -17,6 +17,9 @@ class Quality(NamedTuple):
 # The layer cap bounds the cost on scenes with a wide range of depth; accuracy
 # keeps improving with thinner layers (docs/benchmarks.md, "Error against
 # layer spacing").
+# Where each preset sits against the measured time-error front, and why these
+# values stay: docs/benchmarks.md, "Quality presets"
+# (scripts/bench_time_vs_error.py).
 QUALITY = {"draft": Quality(4.0, 8, 250_000, 0.995, 16),
            "default": Quality(2.0, 16, 1_000_000, 0.999, 48),
            "high": Quality(1.0, 32, 4_000_000, 0.9999, None)}
