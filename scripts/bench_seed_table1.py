@@ -110,7 +110,7 @@ def main(argv=None) -> int:
             f"{time.strftime('%Y-%m-%d %H:%M')}; load average (1 min) at the start {load_average():.2f}.")
     rep.say()
     rows, out = [], []
-    seed_conv = f"{SEED_CONV_S[0] // 60:.0f}:{SEED_CONV_S[0] % 60:02.0f}-{SEED_CONV_S[1] // 60:.0f}:{SEED_CONV_S[1] % 60:02.0f}"
+    seed_conv = "-".join(f"{t // 60:.0f}:{t % 60:02.0f}" for t in SEED_CONV_S)  # 1:46-2:03
 
     # The DPSF workload.
     eye, prox, pitch = seed_workload()
