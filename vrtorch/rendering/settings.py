@@ -19,12 +19,14 @@ class Quality(NamedTuple):
 # The layer cap bounds the cost on scenes with a wide range of depth; accuracy
 # keeps improving with thinner layers (docs/benchmarks.md, "Error against
 # layer spacing").
-# Where each preset sits against the measured time-error front, and why these
-# values stay: docs/benchmarks.md, "Quality presets"
-# (scripts/bench_time_vs_error.py).
-QUALITY = {"draft": Quality(4.0, 8, 250_000, 0.995, 16),
-           "default": Quality(2.0, 16, 1_000_000, 0.999, 48),
-           "high": Quality(1.0, 32, 4_000_000, 0.9999, None)}
+# Rays: the time-error front (docs/benchmarks.md, "Quality presets",
+# scripts/bench_time_vs_error.py) found the image error the same to 0.1 dB
+# from 10k to 4M rays on every scene (the blur averages the ray noise out), so
+# the presets spend a quarter of what they used to, enough to keep a 127 px
+# PSF itself within an L1 error of 0.02 at default ("PSF stacks", part 2).
+QUALITY = {"draft": Quality(4.0, 8, 62_500, 0.995, 16),
+           "default": Quality(2.0, 16, 250_000, 0.999, 48),
+           "high": Quality(1.0, 32, 1_000_000, 0.9999, None)}
 MAX_LAYERS = 96
 # Neighbouring pixels whose blur diameters (p |dP|) differ by more than this
 # many pixels meet at a depth jump, where occlusion acts; across a continuous
