@@ -335,36 +335,11 @@ def _worker(job, samples, manifest_path, threads, stop, queue) -> None:
 def _run_processes(job: DatasetJob, todo: list[Sample], shard, workers: int,
                    on_record) -> tuple[bool, list[str]]:
     """Samples dealt round-robin to ``workers`` processes; (not interrupted, crashed workers)."""
-    import multiprocessing as mp
+    from vrtorch.jobs.run import manifest_name, run_processes
 
-    from vrtorch.jobs.run import _StopFlag, cpu_cores, manifest_name
-
-    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-    stop, queue = ctx.Event(), ctx.Queue()
     shares = [todo[w::workers] for w in range(min(workers, len(todo)))]
-    threads = max(1, cpu_cores() // len(shares))
-    procs = [ctx.Process(target=_worker, args=(job, share, job.folder / manifest_name(shard, f"w{k}"),
-                                               threads, stop, queue), daemon=True)
-             for k, share in enumerate(shares)]
-    with _StopFlag(stop):
-        for p in procs:
-            p.start()
-        running = len(procs)
-        while running:
-            try:
-                item = queue.get(timeout=1.0)
-            except Exception:  # queue.Empty: check that the workers live
-                if not any(p.is_alive() for p in procs) and queue.empty():
-                    break
-                continue
-            if item is None:
-                running -= 1
-            else:
-                on_record(item)
-        for p in procs:
-            p.join()
-    crashed = [f"worker {k} (exit status {p.exitcode})" for k, p in enumerate(procs) if p.exitcode != 0]
-    return not stop.is_set(), crashed
+    return run_processes(_worker, shares, lambda k, share, threads: (
+        job, share, job.folder / manifest_name(shard, f"w{k}"), threads), on_record)
 
 
 def run_dataset(job: DatasetJob, *, shard: tuple[int, int] | None = None, workers: int = 1,

@@ -280,7 +280,7 @@ def _brief(record: dict) -> dict:
 
 
 def _worker(slot: int, tasks: list[Task], folder: str, manifest_path: str, threads: int,
-            stop, queue, cache_dir) -> None:
+            cache_dir, stop, queue) -> None:
     import torch
 
     from vrtorch.psf import PSFCache
@@ -483,16 +483,24 @@ def run_job(job: Job, *, shard: tuple[int, int] | None = None, workers: int = 1,
 def _run_processes(job: Job, todo: list[Task], shard, workers: int, on_record,
                    cache_dir) -> tuple[bool, list[str]]:
     """Run the tasks in worker processes; (not interrupted, crashed workers)."""
+    return run_processes(_worker, _deal(todo, workers), lambda k, share, threads: (
+        k, share, str(job.folder), str(job.folder / manifest_name(shard, f"w{k}")), threads, cache_dir),
+        on_record)
+
+
+def run_processes(target, shares: list, arguments, on_record) -> tuple[bool, list[str]]:
+    """One process per share running ``target(*arguments(k, share, threads),
+    stop, queue)``, with torch threads such that processes times threads fit
+    the cores. Workers put records on ``queue`` (None when done), which the
+    parent hands to ``on_record``; Ctrl-C sets ``stop``, which workers check
+    between tasks. Returns (not interrupted, crashed workers)."""
     import multiprocessing as mp
 
     # fork where there is one: no re-import of torch per worker (spawn costs seconds each)
     ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
     stop, queue = ctx.Event(), ctx.Queue()
-    shares = _deal(todo, workers)
     threads = max(1, cpu_cores() // len(shares))
-    procs = [ctx.Process(target=_worker, args=(k, share, str(job.folder),
-                                               str(job.folder / manifest_name(shard, f"w{k}")), threads,
-                                               stop, queue, cache_dir), daemon=True)
+    procs = [ctx.Process(target=target, args=(*arguments(k, share, threads), stop, queue), daemon=True)
              for k, share in enumerate(shares)]
     with _StopFlag(stop):
         for p in procs:
