@@ -2,7 +2,6 @@
 `webdataset`, the same bytes alone, sharded, in workers and after kills."""
 import json
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -12,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from kill_loop import kill_at_random_moments
 import torch
 import yaml
 
@@ -409,18 +409,9 @@ def test_sigkill_at_random_moments_then_rerun(photos, tmp_path, seed):
     ref = tmp_path / "ref"
     assert run(path, "-o", ref) == 0
     want = contents(ref)
-    rng, out, kills = random.Random(seed), tmp_path / "out", 0
-    while kills < 4 and len(completed(out)) < 10:
-        target = _lines(out) + rng.randint(0, 3)  # records before the kill
-        proc = _start(path, out)
-        deadline = time.monotonic() + 120
-        while _lines(out) < target and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.01)
-        time.sleep(rng.uniform(0.0, 0.15))  # anywhere inside a sample: render, write, append
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGKILL)
-            kills += 1
-        proc.communicate()
+    out = tmp_path / "out"
+    kills = kill_at_random_moments(lambda: _start(path, out), lambda: _lines(out),
+                                   lambda: len(completed(out)) >= 10, seed)
     assert kills >= 2
     final = _start(path, out)
     _, err = final.communicate(timeout=300)

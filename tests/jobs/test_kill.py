@@ -1,7 +1,6 @@
 """A job killed at random moments (SIGKILL) and rerun ends with every output valid and
 no task recorded twice; SIGINT stops after the current task."""
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -9,6 +8,7 @@ import time
 from collections import Counter
 
 import pytest
+from kill_loop import kill_at_random_moments
 
 from vrtorch.cli import main
 from vrtorch.jobs.manifest import completed, file_sha256
@@ -39,18 +39,9 @@ def test_sigkill_at_random_moments_then_rerun(write_job, tiny_job, tmp_path, rec
     assert main(["run", str(path), "-o", str(tmp_path / "ref"), "--quiet"]) == 0
     want = {r["name"]: r["outputs"][0]["sha256"] for r in records(tmp_path / "ref")}
     assert len(want) == 12
-    rng, out, kills = random.Random(seed), tmp_path / "out", 0
-    while kills < 4 and len(completed(out)) < 12:
-        target = _lines(out) + rng.randint(0, 3)  # records before the kill
-        proc = _start(path, out)
-        deadline = time.monotonic() + 120
-        while _lines(out) < target and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.01)
-        time.sleep(rng.uniform(0.0, 0.15))  # anywhere inside a task: render, write, append
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGKILL)
-            kills += 1
-        proc.communicate()
+    out = tmp_path / "out"
+    kills = kill_at_random_moments(lambda: _start(path, out), lambda: _lines(out),
+                                   lambda: len(completed(out)) >= 12, seed)
     assert kills >= 2
     final = _start(path, out)
     _, err = final.communicate(timeout=300)
