@@ -248,7 +248,7 @@ class AberrationDataset(Dataset):
         from vrtorch.psf.request import PSFRequest
         from vrtorch.rendering import render
         from vrtorch.rendering.inputs import proximity_map
-        from vrtorch.rendering.plan import adapt_rays, psf_settings
+        from vrtorch.rendering.plan import psf_settings
         from vrtorch.rendering.settings import QUALITY
 
         samples = [s for s, _, _ in prepared]
@@ -264,9 +264,8 @@ class AberrationDataset(Dataset):
         planes = [float(proximity_map(d[:, :1, :1])) for d in depths]
         kw = {k: v for k, v in self.render_kw.items() if k != "quality"}
         quality = self.render_kw["quality"]
-        requests = [adapt_rays(PSFRequest.of(s.optics, [p], self.pixel_arcmin,
-                                             accommodation=s.accommodation, dtype=dtype,
-                                             **psf_settings(s.optics, C, quality=quality, **kw)), quality)
+        requests = [PSFRequest.of(s.optics, [p], self.pixel_arcmin, accommodation=s.accommodation,
+                                  dtype=dtype, **psf_settings(s.optics, C, quality=quality, **kw))
                     for s, p in zip(samples, planes)]
         stacks = self.cache.get_many(requests)
         result = render(torch.stack(crops), torch.stack(depths), stacks, fov_deg=self.fov_deg,

@@ -29,11 +29,10 @@ from vrtorch.psf.stack import ARCMIN_RAD
 from vrtorch.rendering.convolve import conv_path, fft_shape, is_delta, lowres_factor
 from vrtorch.rendering.inputs import check_inputs, check_settings, pixel_arcmin_for, proximity_map
 from vrtorch.rendering.layers import layer_census, layer_coordinate
-from vrtorch.rendering.settings import DEFAULT_MEMORY_BYTES, JUMP_BLUR_PX, MAX_LAYERS, QUALITY, rays_for
+from vrtorch.rendering.settings import DEFAULT_MEMORY_BYTES, JUMP_BLUR_PX, MAX_LAYERS, QUALITY
 
-__all__ = ["LayerPlan", "JobPlan", "RenderPlan", "plan_render", "psf_settings", "adapt_rays", "has_depth_jumps",
-           "check_stack",
-           "stack_kernels", "request_kernels"]
+__all__ = ["LayerPlan", "JobPlan", "RenderPlan", "plan_render", "psf_settings", "has_depth_jumps",
+           "check_stack", "stack_kernels", "request_kernels"]
 
 Box = tuple[int, int, int, int]  # (y0, y1, x0, x1), end exclusive
 
@@ -370,7 +369,6 @@ def plan_render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float,
             fov = 2 * math.degrees(math.atan(e.min_pixel_arcmin * ARCMIN_RAD * W / 2))
             raise PSFTooWideError(f"{e}, i.e. fov_deg >= {fov:.3g} over {W} px (got {fov_deg:g})",
                                   e.min_pixel_arcmin) from None
-        request = adapt_rays(request, quality, max(sizes))
     layers = []
     for i, k in enumerate(ks):
         present = tuple(b for b in range(B) if boxes[b, i, 0] >= 0)
@@ -403,16 +401,6 @@ def psf_settings(optics, image_channels: int, *, quality: str = "default", metho
     return dict(method=method or "rays",
                 channels=channels or default_channels(image_channels, chromatic_aberration=is_eye),
                 rays=QUALITY[quality].rays, seed=seed, chromatic_aberration=is_eye)
-
-
-def adapt_rays(request: PSFRequest, quality: str, width_px: int | None = None) -> PSFRequest:
-    """``request`` with the rays its widest slice needs at ``quality``
-    (:func:`~vrtorch.rendering.settings.rays_for`; ``width_px`` if known,
-    else from ``request.windows()``)."""
-    if request.method != "rays":
-        return request
-    width = max(request.windows()) if width_px is None else width_px
-    return replace(request, rays=rays_for(QUALITY[quality], width))
 
 
 def stack_kernels(plan: RenderPlan, stack: PSFStack) -> dict[int, Tensor]:

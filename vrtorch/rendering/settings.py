@@ -1,17 +1,15 @@
 """Rendering settings: the named qualities and the constants of the method."""
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
-__all__ = ["Quality", "QUALITY", "MAX_LAYERS", "JUMP_BLUR_PX", "DEFAULT_MEMORY_BYTES", "rays_for",
-           "MIN_RAYS", "RAYS_WIDTH_PX"]
+__all__ = ["Quality", "QUALITY", "MAX_LAYERS", "JUMP_BLUR_PX", "DEFAULT_MEMORY_BYTES"]
 
 
 class Quality(NamedTuple):
     step_px: float  # blur-diameter step between layers, pixels
     max_layers: int  # most layers over the scene's proximity range (default spacing)
-    rays: int  # rays per PSF stack whose widest slice is RAYS_WIDTH_PX (fewer for narrower: rays_for)
+    rays: int  # rays per PSF stack
     crop_energy: float  # PSFs are cropped to this fraction of their energy
     lowres_radius: int | None  # PSFs of radius >= 2x this go on a coarser grid
 
@@ -33,18 +31,3 @@ MAX_LAYERS = 96
 # surface the blur changes far less from one pixel to the next.
 JUMP_BLUR_PX = 1.0
 DEFAULT_MEMORY_BYTES = 1 << 30  # budget for one chunk of FFT spectra
-
-# A ray PSF's L1 error grows like width^2 / rays (stratified sampling;
-# docs/benchmarks.md, "Ray-PSF error against ray count and width"), so a
-# preset's rays are what its widest PSFs, the seed's 127 px, need, and a
-# narrower stack gets the same ray density: the same error for less work.
-RAYS_WIDTH_PX = 127
-MIN_RAYS = 4096
-
-
-def rays_for(quality: Quality, width_px: int) -> int:
-    """Rays for a stack whose widest slice is ``width_px`` pixels: the preset's
-    density ``rays / RAYS_WIDTH_PX^2`` over the slice's area, within
-    ``MIN_RAYS`` and the preset's ``rays``."""
-    want = math.ceil(quality.rays * (width_px / RAYS_WIDTH_PX) ** 2)
-    return int(min(quality.rays, max(MIN_RAYS, want)))
