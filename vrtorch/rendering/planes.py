@@ -41,11 +41,10 @@ from torch import Tensor
 
 from vrtorch.errors import ArgumentError, ShapeError, check_choice, check_range
 from vrtorch.optics.camera import ThinLens
-from vrtorch.optics.chromatic import DEFAULT_WAVELENGTHS_NM, channel_weights, lca_diopters
 from vrtorch.psf import as_wavefront
-from vrtorch.psf.rays import STILES_CRAWFORD_RHO, sample_pupil
 from vrtorch.psf.stack import ARCMIN_RAD
 from vrtorch.rendering.inputs import unscale, work_scale
+from vrtorch.rendering.pupil import pupil_rays, shift_px
 from vrtorch.scenes.layered import near_to_far, pinhole_view, plane_margin
 
 __all__ = ["render_planes_reference", "PlanesReference"]
@@ -112,20 +111,6 @@ class PlanesReference:
     @property
     def noise_max(self) -> float:
         return float(self.noise.max())
-
-
-def _spectral_groups(wf, channels: str, chromatic: bool, C: int, dtype) -> tuple[Tensor, Tensor]:
-    """``(weights (C, L), chroma (L,) D)`` of the wavelength groups, as psf_stack
-    uses them: mono at 555 nm (every channel alike), rgb over 400..700 nm with
-    display x V(lambda) weights and the eye's chromatic shift
-    ``R(lambda) - R(lambda_ref)``. Without chromatic aberration every
-    wavelength blurs alike: one group of weight 1."""
-    if channels == "mono" or not chromatic:
-        return torch.ones(C, 1, dtype=dtype), torch.zeros(1, dtype=torch.float64)
-    lam = DEFAULT_WAVELENGTHS_NM
-    w = torch.as_tensor(channel_weights(channels, lam), dtype=dtype)
-    chroma = torch.as_tensor(lca_diopters(lam) - lca_diopters(wf.wavelength_nm), dtype=torch.float64)
-    return w, chroma
 
 
 def _sample(stack: Tensor, rows: Tensor, cols: Tensor, H: int, W: int) -> Tensor:
@@ -198,26 +183,17 @@ def render_planes_reference(planes, optics, *, fov_deg: float, width: int, heigh
             raise ArgumentError(f"{name}: expected an integer >= {low}, got {v!r}")
     pitch = 2 * math.tan(math.radians(fov_deg) / 2) / width * 1e3  # mrad per pixel
 
-    weights, chroma = _spectral_groups(wf, channels, is_eye, C, dtype)  # (C_out, L), (L,)
-    L = chroma.numel()
-    per_set = max(1, samples // (replicates * L))
-    g = torch.Generator(device="cpu").manual_seed(seed)
-    wf64 = wf.to(dtype=torch.float64, device="cpu")
+    rays = pupil_rays(wf, samples=samples, replicates=replicates, channels=channels,
+                      chromatic=is_eye, C=C, seed=seed, stiles_crawford=stiles_crawford, dtype=dtype)
+    L = rays.groups
     order = near_to_far(planes)
     prox = torch.tensor([planes[i].proximity for i in order], dtype=torch.float64)
-
-    # Rays: (replicate, group, sample) -> pupil point, pixel shifts for every plane.
-    rays = []
-    for _ in range(replicates):
-        for l in range(L):
-            x, y = sample_pupil(per_set, wf.radius_mm, g)
-            gx, gy = wf64.gradient(x, y)
-            d = (prox - accommodation)[None, :] + chroma[l]  # (1, K) defocus, D
-            ux = gx[:, None] - d * x[:, None]  # (n, K) mrad
-            uy = gy[:, None] - d * y[:, None]
-            rays.append((x, y, ux / pitch, -uy / pitch))  # shifts: columns right, rows down
-    n = rays[0][0].numel()
-    max_shift = max(float(torch.maximum(r[2].abs(), r[3].abs()).max()) for r in rays)
+    # Pixel shifts of every plane through every ray: (R, L, n, K), columns right, rows down.
+    defocus = (prox - accommodation) + rays.chroma[None, :, None, None]
+    shift_c, shift_r = shift_px(rays.x[..., None], rays.y[..., None], rays.gx[..., None],
+                                rays.gy[..., None], defocus, pitch)
+    n = rays.per_set
+    max_shift = float(torch.maximum(shift_c.abs(), shift_r.abs()).max())
     if max_shift >= m:
         raise ArgumentError(f"planes: the texture margin is {m} px but planes shift by up to "
                             f"{max_shift:.2f} px over the pupil; expected a margin of at least "
@@ -248,10 +224,10 @@ def render_planes_reference(planes, optics, *, fov_deg: float, width: int, heigh
     needs_outside = torch.zeros(height, width, dtype=torch.bool, device=device)
     ray_weight = torch.zeros(replicates, L, dtype=dtype, device=device)
     chunk = max(1, chunk_elements // ((C + 3) * height * width))
-    for idx, (x, y, sc, sr) in enumerate(rays):
+    for idx in range(replicates * L):
         rep, l = divmod(idx, L)
-        wr = (10 ** (-STILES_CRAWFORD_RHO * (x * x + y * y)) if stiles_crawford
-              else torch.ones_like(x)).to(dtype=dtype, device=device)
+        sc, sr = shift_c[rep, l], shift_r[rep, l]
+        wr = rays.weight[rep, l].to(dtype=dtype, device=device)
         ray_weight[rep, l] = wr.sum()
         for s0 in range(0, n, chunk):
             sl = slice(s0, s0 + chunk)
@@ -270,7 +246,7 @@ def render_planes_reference(planes, optics, *, fov_deg: float, width: int, heigh
                 T = 1 - v[C] if T is None else T * (1 - v[C])
     # Each replicate: weighted ray mean per group, combined by the channel weights.
     means = sums / ray_weight[:, :, None, None, None]  # (R, L, C, H, W)
-    estimates = torch.einsum("cl,rlchw->rchw", weights.to(device), means)
+    estimates = torch.einsum("cl,rlchw->rchw", rays.channel_weights.to(device), means)
     image = unscale(estimates.mean(0), scale)
     noise = unscale(estimates.std(0) / math.sqrt(replicates), scale)
     cover = cover / ray_weight.sum()
