@@ -9,7 +9,7 @@ from torch import Tensor
 
 from vrtorch.errors import ArgumentError, ShapeError, check_choice, check_range, check_shape
 from vrtorch.psf.stack import ARCMIN_RAD
-from vrtorch.rendering.settings import QUALITY
+from vrtorch.rendering.settings import QUALITIES
 
 __all__ = ["check_inputs", "check_settings", "pixel_arcmin_for", "proximity_map", "work_scale", "unscale"]
 
@@ -66,7 +66,7 @@ def check_inputs(image: Tensor, depth_m: Tensor) -> None:
 
 
 def check_settings(quality: str, assignment: str, accommodation: float) -> None:
-    check_choice("quality", quality, tuple(QUALITY))
+    check_choice("quality", quality, QUALITIES)
     check_choice("assignment", assignment, ("soft", "hard"))
     check_range("accommodation", accommodation, 0.0, 30.0, "D", error=ArgumentError)
 

@@ -18,6 +18,7 @@ from vrtorch.rendering.execute import execute
 from vrtorch.rendering.plan import RenderPlan, plan_render, stack_kernels
 from vrtorch.rendering.report import RenderResult
 from vrtorch.rendering.settings import DEFAULT_MEMORY_BYTES
+from vrtorch.rendering.warp import WarpPlan, execute_warp
 
 __all__ = ["render", "render_plan", "plan_psfs"]
 
@@ -48,7 +49,14 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
         quality: ``"draft"``, ``"default"`` or ``"high"``: layer spacing, rays,
             PSF crop energy, and how wide a PSF must be to be applied on a
             coarser grid (radius >= 32 px draft, >= 96 px default, never high);
-            see ``QUALITY``.
+            see ``QUALITY``. ``"reference"``: no layers or PSFs; the image is
+            warped by its depth through each of ``REFERENCE.samples`` pupil
+            samples, nearer over farther, and the views averaged
+            (``vrtorch.rendering.warp``): the truth wherever it depends only
+            on what the image shows, and minutes where the others take
+            seconds; the report carries its sampling noise.
+            ``layer_spacing``, ``method="wave"``, ``assignment="hard"`` and a
+            ``PSFStack`` do not apply to it; ``psf_cache`` is not used.
         assignment: ``"soft"`` (two nearest layers, linear weights) or
             ``"hard"`` (nearest layer, the seed's method).
         generator: seeds the ray sampling; rendering itself is deterministic.
@@ -64,7 +72,7 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
         with timings; ``print`` it).
 
     Differentiable with respect to ``image`` and to the eye's coefficients
-    (planning is not: its choices are discrete).
+    (planning is not: its choices are discrete; nor is quality "reference").
     """
     t_start = time.perf_counter()
     plan = plan_render(image, depth_m, optics, fov_deg=fov_deg, accommodation=accommodation,
@@ -84,6 +92,8 @@ def render_plan(plan: RenderPlan, image: Tensor, depth_m: Tensor, optics, *,
     a focus sweep to build its shared PSFs first). ``t_start``: when the caller
     started, for the report's total time."""
     t_start = time.perf_counter() if t_start is None else t_start
+    if isinstance(plan, WarpPlan):  # quality="reference": no PSFs, nothing cached
+        return execute_warp(plan, image, depth_m, optics, pupil_mm=pupil_mm, t_start=t_start)
     t0 = time.perf_counter()
     psfs, from_cache = plan_psfs(plan, optics, pupil_mm, psf_cache)
     psf_seconds = time.perf_counter() - t0

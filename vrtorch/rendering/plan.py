@@ -30,6 +30,7 @@ from vrtorch.rendering.convolve import conv_path, fft_shape, is_delta, lowres_fa
 from vrtorch.rendering.inputs import check_inputs, check_settings, pixel_arcmin_for, proximity_map
 from vrtorch.rendering.layers import layer_census, layer_coordinate
 from vrtorch.rendering.settings import DEFAULT_MEMORY_BYTES, JUMP_BLUR_PX, MAX_LAYERS, QUALITY
+from vrtorch.rendering.warp import WarpPlan, plan_warp
 
 __all__ = ["LayerPlan", "JobPlan", "RenderPlan", "plan_render", "has_depth_jumps", "check_stack",
            "stack_kernels", "request_kernels"]
@@ -273,8 +274,12 @@ def plan_render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float,
                 layer_spacing: float | None = None, method: str | None = None,
                 channels: str | None = None, quality: str = "default",
                 assignment: str = "soft", generator: torch.Generator | None = None,
-                memory_bytes: int = DEFAULT_MEMORY_BYTES) -> RenderPlan:
+                memory_bytes: int = DEFAULT_MEMORY_BYTES) -> RenderPlan | WarpPlan:
     """Decide a render (arguments as :func:`vrtorch.render`); nothing is blurred.
+
+    With ``quality="reference"`` the plan is a
+    :class:`~vrtorch.rendering.warp.WarpPlan` (no layers: the pinhole image
+    warped through each pupil sample).
 
     Only the depth map and the image's shape, dtype and device are read. With
     a ``Wavefront`` or ``ThinLens``, PSF sizes are upper bounds (each slice's
@@ -292,6 +297,11 @@ def plan_render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float,
     """
     check_inputs(image, depth_m)
     check_settings(quality, assignment, accommodation)
+    if quality == "reference":
+        return _reference_plan(image, depth_m, optics, fov_deg=fov_deg, accommodation=accommodation,
+                               pupil_mm=pupil_mm, layer_spacing=layer_spacing, method=method,
+                               channels=channels, assignment=assignment, generator=generator,
+                               memory_bytes=memory_bytes)
     settings = QUALITY[quality]
     soft = assignment == "soft"
     B, C, H, W = image.shape
@@ -389,6 +399,22 @@ def plan_render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float,
         return plan.with_kernels(stack_kernels(plan, stack))
     return replace(plan, layers=tuple(
         replace(layer, path=conv_path(layer.psf_size, False, plan.lowres_radius)) for layer in layers))
+
+
+def _reference_plan(image, depth_m, optics, *, layer_spacing, method, assignment, generator,
+                    **kw) -> WarpPlan:
+    """quality='reference': no layers (``vrtorch.rendering.warp``); the layer and
+    PSF settings do not apply."""
+    unused = {k: v for k, v in dict(layer_spacing=layer_spacing, method=method).items()
+              if v is not None and not (k == "method" and v == "rays")}
+    if assignment != "soft":
+        unused["assignment"] = assignment
+    if unused:
+        raise ArgumentError(f"{', '.join(unused)}: not used with quality='reference' (no layers or "
+                            "PSFs: the image is warped through each pupil ray); leave "
+                            f"{'it' if len(unused) == 1 else 'them'} out")
+    seed = 0 if generator is None else int(torch.randint(2 ** 31 - 1, (1,), generator=generator))
+    return plan_warp(image, depth_m, optics, seed=seed, **kw)
 
 
 def stack_kernels(plan: RenderPlan, stack: PSFStack) -> dict[int, Tensor]:

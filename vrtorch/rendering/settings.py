@@ -3,7 +3,8 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-__all__ = ["Quality", "QUALITY", "MAX_LAYERS", "JUMP_BLUR_PX", "DEFAULT_MEMORY_BYTES"]
+__all__ = ["Quality", "QUALITY", "Reference", "REFERENCE", "QUALITIES", "MAX_LAYERS", "JUMP_BLUR_PX",
+           "DEFAULT_MEMORY_BYTES"]
 
 
 class Quality(NamedTuple):
@@ -20,6 +21,17 @@ class Quality(NamedTuple):
 QUALITY = {"draft": Quality(4.0, 8, 250_000, 0.995, 16),
            "default": Quality(2.0, 16, 1_000_000, 0.999, 48),
            "high": Quality(1.0, 32, 4_000_000, 0.9999, None)}
+
+
+class Reference(NamedTuple):
+    samples: int  # pupil samples (views) in all, over replicates and wavelength groups
+    replicates: int  # independent sample sets, for the noise estimate
+
+
+# quality="reference" is no layering but the pinhole image warped through every
+# pupil sample (vrtorch/rendering/warp.py); docs/benchmarks.md, "quality='reference'".
+REFERENCE = Reference(samples=4096, replicates=4)
+QUALITIES = (*QUALITY, "reference")
 MAX_LAYERS = 96
 # Neighbouring pixels whose blur diameters (p |dP|) differ by more than this
 # many pixels meet at a depth jump, where occlusion acts; across a continuous
