@@ -332,7 +332,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--method", choices=("rays", "wave"), default="rays")
     r.add_argument("--channels", choices=("mono", "rgb"), default=None,
                    help="PSF channels (default rgb for eyes: chromatic aberration)")
-    r.add_argument("--quality", choices=("draft", "default", "high"), default="default")
+    r.add_argument("--quality", choices=("draft", "default", "high", "reference"), default="default",
+                   help="reference: the image warped through each pupil sample (slow; no layers)")
     r.add_argument("--assignment", choices=("soft", "hard"), default="soft")
     r.add_argument("--layer-spacing", type=float, default=None, help="diopters between layers")
     r.add_argument("--bits", type=int, choices=(8, 16), default=None,

@@ -230,7 +230,7 @@ class FocusSpec(ConfigModel):
 class RenderSpec(ConfigModel):
     """Settings of every render (as :func:`vrtorch.render`'s arguments)."""
 
-    quality: Literal["draft", "default", "high"] = "default"
+    quality: Literal["draft", "default", "high", "reference"] = "default"
     method: Literal["rays", "wave"] = "rays"
     channels: Optional[Literal["mono", "rgb"]] = None  # default: rgb for eyes on colour scenes
     assignment: Literal["soft", "hard"] = "soft"
