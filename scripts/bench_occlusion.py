@@ -11,6 +11,7 @@ plane). Each cell is PSNR dB / max error.
 
     .venv/bin/python scripts/bench_occlusion.py            # default sizes, 4096 pupil samples
     .venv/bin/python scripts/bench_occlusion.py --quick    # small and fast (tests)
+    .venv/bin/python scripts/bench_occlusion.py --reference --width 128  # and quality='reference' (slow)
 
 Writes bench_occlusion.md and bench_occlusion.json to --out (default: here).
 """
@@ -47,6 +48,8 @@ def main(argv=None) -> int:
     ap.add_argument("--samples", type=int, default=None, help="pupil samples of the truth")
     ap.add_argument("--width", type=int, default=None, help="frame width (default: each scene's)")
     ap.add_argument("--channels", default="mono", choices=("mono", "rgb"))
+    ap.add_argument("--reference", action="store_true",
+                    help="also quality='reference' (the depth-map warp: minutes per scene)")
     ap.add_argument("--out", type=Path, default=Path("."))
     args = ap.parse_args(argv)
     samples = args.samples or (256 if args.quick else 4096)
@@ -66,7 +69,8 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         truth = truth_of(case, scene, samples=samples, channels=args.channels)
         t_truth = time.perf_counter() - t0
-        methods = methods_of(case, scene, truth, channels=args.channels)
+        qualities = ("draft", "default", "high") + (("reference",) if args.reference else ())
+        methods = methods_of(case, scene, truth, channels=args.channels, qualities=qualities)
         names = list(regions(truth))
         counts = {k: int(v.sum()) for k, v in regions(truth).items()}
         rep.say(f"## {case.scene}: {case.description}")
@@ -76,19 +80,21 @@ def main(argv=None) -> int:
                 + f"; truth noise RMS {truth.noise_rms:.1e}, max {truth.noise_max:.1e} "
                 f"({t_truth:.0f} s); layer spacing " + ", ".join(
                     f"{k.split()[-1]} {v['spacing']:.3f} D" for k, v in methods.items()
-                    if k.startswith("vrtorch")))
+                    if v["spacing"] is not None))
         rep.say()
         nearest = min(p.distance_m for p in scene.planes)
-        header = ["method"] + [f"{n} ({counts[n]} px)" for n in names] + ["near edge brightness"]
+        header = (["method"] + [f"{n} ({counts[n]} px)" for n in names]
+                  + ["near edge brightness", "time s"])
         rows = []
         for name, entry in methods.items():
             s = entry["score"]
             rows.append([name] + [f"{s[n]['psnr']:.1f} / {s[n]['max']:.3f}" for n in names]
-                        + [f"{100 * edge_brightness(entry['image'], truth, nearest):+.1f}%"])
+                        + [f"{100 * edge_brightness(entry['image'], truth, nearest):+.1f}%",
+                           f"{entry['seconds']:.2f}"])
         rep.table(header, rows)
         entry = {"size": [scene.width, scene.height], "truth_noise_rms": truth.noise_rms,
                  "truth_seconds": t_truth,
-                 "methods": {k: {"spacing": v["spacing"], "score": v["score"],
+                 "methods": {k: {"spacing": v["spacing"], "score": v["score"], "seconds": v["seconds"],
                                  "near_edge_brightness": edge_brightness(v["image"], truth, nearest)}
                              for k, v in methods.items()}}
         if case.scene == "white-over-black":

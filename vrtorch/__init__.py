@@ -35,6 +35,7 @@ from vrtorch.optics.zernike import (
 from vrtorch.rendering import RenderPlan, RenderReport, RenderResult, execute, plan_render, render
 from vrtorch.rendering.planes import PlanesReference, render_planes_reference
 from vrtorch.rendering.reference import render_reference
+from vrtorch.rendering.warp import WarpPlan, WarpReport, render_warp
 from vrtorch.scenes.layered import LayeredScene, Plane, layered_scene
 
 
@@ -60,6 +61,8 @@ __all__ = [
     "ShapeError",
     "ThinLens",
     "VrtorchError",
+    "WarpPlan",
+    "WarpReport",
     "Wavefront",
     "ansi_to_nm",
     "as_wavefront",
@@ -81,6 +84,7 @@ __all__ = [
     "render",
     "render_planes_reference",
     "render_reference",
+    "render_warp",
     "thibos_mean_eye",
     "zernike",
     "zernike_basis",

@@ -6,6 +6,7 @@ tests of the occluder-opacity fix.
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import torch
@@ -61,19 +62,25 @@ def methods_of(case: OcclusionCase, scene: LayeredScene, truth: PlanesReference,
                qualities=("draft", "default", "high"), channels: str = "mono") -> dict[str, dict]:
     """vrtorch at each quality and the seed-style baselines (hard layers at the
     default quality's spacing, with and without fill) on the truth's pinhole
-    view; ``{method: {"image": (1, C, H, W), "spacing": D, "score": ...}}``."""
+    view; ``{method: {"image": (1, C, H, W), "spacing": D (None for quality
+    'reference': no layers), "seconds": wall time, "score": ...}}``."""
     image, depth = truth.pinhole, truth.depth_m
     eye = case.eye()
     out = {}
     for q in qualities:
+        t0 = time.perf_counter()
         r = render(image, depth, eye, fov_deg=scene.fov_deg, accommodation=case.accommodation,
                    quality=q, channels=channels, generator=torch.Generator().manual_seed(0))
-        out[f"vrtorch {q}"] = {"image": r.image, "spacing": r.report.spacing}
-    spacing = out.get("vrtorch default", next(iter(out.values())))["spacing"]
+        out[f"vrtorch {q}"] = {"image": r.image, "spacing": r.report.spacing,
+                               "seconds": time.perf_counter() - t0}
+    spacing = out["vrtorch default"]["spacing"] if "vrtorch default" in out else \
+        next(v["spacing"] for v in out.values() if v["spacing"] is not None)
     for fill in (False, True):
+        t0 = time.perf_counter()
         img = seed_layers(image, depth, eye, fov_deg=scene.fov_deg, layer_spacing=spacing,
                           accommodation=case.accommodation, fill=fill, channels=channels)
-        out["hard layers" + (" + fill" if fill else "")] = {"image": img, "spacing": spacing}
+        out["hard layers" + (" + fill" if fill else "")] = {"image": img, "spacing": spacing,
+                                                           "seconds": time.perf_counter() - t0}
     for entry in out.values():
         entry["score"] = score(entry["image"], truth)
     return out

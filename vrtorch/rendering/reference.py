@@ -14,7 +14,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from vrtorch.errors import ArgumentError
+from vrtorch.errors import ArgumentError, check_choice
 from vrtorch.optics.camera import ThinLens
 from vrtorch.optics.chromatic import default_channels
 from vrtorch.psf import PSFStack, as_wavefront, psf_stack
@@ -49,6 +49,7 @@ def render_reference(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float,
     t_start = time.perf_counter()
     check_inputs(image, depth_m)
     check_settings(quality, "soft", accommodation)
+    check_choice("quality", quality, tuple(QUALITY))  # its rays: a layered quality's
     if isinstance(optics, PSFStack):
         raise ArgumentError("optics: render_reference needs a Wavefront or ThinLens (a PSF at "
                             "every pixel's own proximity), got a PSFStack")
