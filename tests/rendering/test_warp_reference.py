@@ -83,6 +83,23 @@ def test_one_plane_is_one_convolution_with_the_ray_psf(optics):
         assert rms_to(psf.flip(-1, -2)) > 20 * noise
 
 
+def test_rgb_eye_traces_the_truths_chromatic_rays():
+    """An eye's colour: 16 wavelength groups, each with its chromatic defocus and
+    psf_stack's channel weights, exactly as render_planes_reference traces them
+    (and unlike one group: blue focuses nearer)."""
+    eye = Wavefront.from_zernike({(2, 0): 0.3, (3, 1): 0.1}, pupil_mm=4.0)
+    tex = texture(C=3)
+    kw = dict(fov_deg=FOV, accommodation=1.0, samples=1024, seed=3)
+    warp = render_warp(*one_plane(tex, 0.5), eye, **kw)
+    truth = render_planes_reference([Plane(0.5, tex)], eye, width=W, height=H, **kw)
+    plan = warp.report.plan
+    assert plan.channels == "rgb" and plan.groups == 16
+    r = math.ceil(plan.max_shift_px) + 1
+    assert torch.allclose(interior(warp.image, r), interior(truth.image, r), atol=1e-12)
+    mono = render_warp(*one_plane(tex, 0.5), eye, channels="mono", **kw)
+    assert float(interior(warp.image - mono.image, r)[:, 2].abs().max()) > 0.01
+
+
 def test_tilt_is_an_exact_shift():
     """c_1^1 moves the image +2c/r mrad right, c_1^-1 up: 3 px right, 2 px up."""
     pitch = 2 * math.tan(math.radians(FOV) / 2) / W * 1e3
@@ -159,16 +176,22 @@ def test_deterministic_for_a_seed_and_noise_is_honest():
 
 
 def test_float32_close_to_float64_and_inputs_untouched():
-    case = occlusion_cases()[1]
-    scene = layered_scene(case.scene, width=40)
+    """(float32 once divided a sliver of coverage 1 - (1 - 3e-8) = 0 into its colour:
+    1e28.) A float32 depth map moves 0.8 m to 0.80000001 m, and the depth tests near
+    hidden content may then decide otherwise: compared with float64 depth, and the
+    all-float32 render stays within the image's range."""
+    case = occlusion_cases()[0]
+    scene = layered_scene(case.scene, width=128)
     image, depth = scene.pinhole_view()
-    kw = dict(fov_deg=scene.fov_deg, accommodation=case.accommodation, samples=256, seed=4)
+    kw = dict(fov_deg=scene.fov_deg, accommodation=case.accommodation, channels="mono", samples=64)
     before = image.clone(), depth.clone()
     a = render_warp(image, depth, case.eye(), **kw)
-    b = render_warp(image.float(), depth.float(), case.eye(), **kw)
+    b = render_warp(image.float(), depth, case.eye(), **kw)
     assert torch.equal(image, before[0]) and torch.equal(depth, before[1])
     assert b.image.dtype == torch.float32 and a.image.dtype == torch.float64
-    assert float((a.image - b.image.double()).abs().max()) < 1e-4 * float(a.image.max())
+    assert float((a.image - b.image.double()).abs().max()) < 1e-5 * float(a.image.max())
+    c = render_warp(image.float(), depth.float(), case.eye(), **kw).image
+    assert 0 <= float(c.min()) and float(c.max()) <= float(image.max()) * (1 + 1e-6)
 
 
 def test_batch_equals_one_by_one():

@@ -238,7 +238,7 @@ def _background(colour: Tensor, prox: Tensor, tol: float, steps: int) -> tuple[T
     return bg_c, bg_p, bg_p != prox
 
 
-def _splats(cols: Tensor, rows: Tensor, src: Tensor, m: int, H: int, W: int, wp: int):
+def _splats(cols: Tensor, rows: Tensor, src: Tensor, m: int, H: int, W: int, wp: int, dtype):
     """Bilinear forward splats of the padded frame's pixels ``src`` (N,) (flat
     indices, frame width ``wp``, border ``m``) moved by ``(cols, rows)`` (n, N)
     pixels: ``(target, weight, source)`` of every contribution with a weight
@@ -254,7 +254,7 @@ def _splats(cols: Tensor, rows: Tensor, src: Tensor, m: int, H: int, W: int, wp:
     x = x0.long()[None] + corner[:, 1]
     wy = torch.stack([1 - fy, fy])[corner[:, 0, 0, 0]]
     wx = torch.stack([1 - fx, fx])[corner[:, 1, 0, 0]]
-    weight = wy * wx
+    weight = (wy * wx).to(dtype)
     keep = (weight > 0) & (y >= 0) & (y < H) & (x >= 0) & (x < W)
     ray = torch.arange(n, device=cols.device)[:, None]
     target = (ray * H + y) * W + x
@@ -287,17 +287,18 @@ def _views(colour: Tensor, prox: Tensor, fill_colour: Tensor, fill_prox: Tensor,
     cols, rows = move(prox)
     n = cols.shape[0]
     size = n * H * W
-    target, weight, source = _splats(cols, rows, src, m, H, W, wp)
-    weight = weight.to(colour.dtype)
+    target, weight, source = _splats(cols, rows, src, m, H, W, wp, colour.dtype)
     p = prox[source]
     out = colour.new_zeros(size, C)
     transmit = colour.new_ones(size)
+    seen = colour.new_zeros(size)  # 1 - transmit, summed so that a float32 sliver is kept
     tiny = torch.finfo(colour.dtype).tiny
     for k in range(PEELS):
         take = _nearest(target, p, size, tol) if k < PEELS - 1 else torch.ones_like(p, dtype=torch.bool)
         cover, premult = _accumulate(target[take], weight[take], colour[source[take]], size)
         alpha = cover.clamp(max=1)
         out += (transmit * alpha / cover.clamp_min(tiny))[:, None] * premult
+        seen += transmit * alpha
         transmit = transmit * (1 - alpha)
         rest = ~take
         if not bool(rest.any()):
@@ -305,16 +306,15 @@ def _views(colour: Tensor, prox: Tensor, fill_colour: Tensor, fill_prox: Tensor,
         target, weight, source, p = target[rest], weight[rest], source[rest], p[rest]
     if fill_src.numel():
         cols, rows = move(fill_prox)
-        target, weight, source = _splats(cols, rows, fill_src, m, H, W, wp)
+        target, weight, source = _splats(cols, rows, fill_src, m, H, W, wp, colour.dtype)
         p = fill_prox[source]
         take = _nearest(target, p, size, tol)
-        cover, premult = _accumulate(target[take], weight[take].to(colour.dtype),
-                                     fill_colour[source[take]], size)
+        cover, premult = _accumulate(target[take], weight[take], fill_colour[source[take]], size)
         got = cover > 0
         out += torch.where(got, transmit / cover.clamp_min(tiny), 0.0)[:, None] * premult
-        transmit = torch.where(got, 0.0, transmit)
+        seen += torch.where(got, transmit, 0.0)
     # Left uncovered (nothing landed, nothing to fill): the covered part, renormalised.
-    out = out / (1 - transmit).clamp_min(tiny)[:, None]
+    out = out / seen.clamp_min(tiny)[:, None]
     return out.reshape(n, H * W, C)
 
 
