@@ -232,3 +232,25 @@ def test_plan_says_what_it_does_and_bad_settings_are_clear_errors():
         render(image, depth, stack, fov_deg=scene.fov_deg, quality="reference")
     with pytest.raises(ArgumentError, match="replicates"):
         render_warp(image, depth, eye, fov_deg=scene.fov_deg, replicates=1)
+
+
+def test_job_key_plans_a_warp(tmp_path):
+    import yaml
+
+    from vrtorch.jobs import load_job
+    from vrtorch.jobs.run import plan_task
+
+    job = {"name": "ref", "scenes": [{"builtin": "room", "width": 64}],
+           "eyes": [{"builtin": "myope-3d"}], "render": {"quality": "reference"}}
+    (tmp_path / "job.yaml").write_text(yaml.safe_dump(job))
+    task = load_job(tmp_path / "job.yaml", (), tmp_path / "out").tasks[0]
+    assert isinstance(plan_task(task), WarpPlan)
+
+
+@pytest.mark.slow
+def test_cli_flag(tmp_path, capsys):
+    from vrtorch.cli import main
+
+    assert main(["render", "--width", "64", "--patient", "builtin:emmetrope", "--channels", "mono",
+                 "--quality", "reference", "-o", str(tmp_path)]) == 0
+    assert "reference render 1 x 64x" in capsys.readouterr().out
