@@ -79,6 +79,13 @@ BAD = {
     "execute": [lambda: vrtorch.execute(vrtorch.plan_render(IMG, DEPTH, EYE, fov_deg=10.0),
                                         IMG[..., :10], DEPTH[..., :10], {}),
                 lambda: vrtorch.execute(vrtorch.plan_render(IMG, DEPTH, EYE, fov_deg=10.0), IMG, DEPTH, {})],
+    "render_warp": [lambda: vrtorch.render_warp(IMG, DEPTH, STACK, fov_deg=10.0),
+                    lambda: vrtorch.render_warp(IMG, DEPTH, EYE, fov_deg=200.0),
+                    lambda: vrtorch.render_warp(IMG, DEPTH, EYE, fov_deg=10.0, samples=0),
+                    lambda: vrtorch.render_warp(IMG, DEPTH, EYE, fov_deg=10.0, replicates=1),
+                    lambda: vrtorch.render_warp(IMG, DEPTH, EYE, fov_deg=10.0, accommodation=NAN),
+                    lambda: vrtorch.render_warp(IMG[:, :1], DEPTH, EYE, fov_deg=10.0, channels="rgb"),
+                    lambda: vrtorch.render_warp(IMG, -DEPTH, EYE, fov_deg=10.0)],
     "render_reference": [lambda: vrtorch.render_reference(IMG, DEPTH, STACK, fov_deg=10.0),
                          lambda: vrtorch.render_reference(IMG, DEPTH, EYE, fov_deg=200.0)],
     "load_patient": [lambda: vrtorch.load_patient("builtin:nobody"),
@@ -107,7 +114,8 @@ BAD = {
                          lambda: vrtorch.AberrationStream(vrtorch.AberrationDataset([IMG[0]], crop=8), length=-1)],
 }
 # Plain records and the errors themselves take no checked arguments.
-VALUE_TYPES = {"Patient", "RenderPlan", "RenderReport", "RenderResult", "PlanesReference", "LayeredScene"}
+VALUE_TYPES = {"Patient", "RenderPlan", "RenderReport", "RenderResult", "PlanesReference", "LayeredScene",
+               "WarpPlan", "WarpReport"}
 ERRORS = {"VrtorchError", "ArgumentError", "ConfigError", "ShapeError", "OpticsError", "ImageIOError"}
 
 
