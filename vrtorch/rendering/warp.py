@@ -248,18 +248,18 @@ def _splats(cols: Tensor, rows: Tensor, src: Tensor, m: int, H: int, W: int, wp:
     ty = (src // wp - m)[None] + rows
     tx = (src % wp - m)[None] + cols
     y0, x0 = ty.floor(), tx.floor()
-    fy, fx = ty - y0, tx - x0
-    corner = torch.tensor([[0, 0], [0, 1], [1, 0], [1, 1]], device=cols.device)[:, :, None, None]
-    y = y0.long()[None] + corner[:, 0]  # (4, n, N)
-    x = x0.long()[None] + corner[:, 1]
-    wy = torch.stack([1 - fy, fy])[corner[:, 0, 0, 0]]
-    wx = torch.stack([1 - fx, fx])[corner[:, 1, 0, 0]]
-    weight = (wy * wx).to(dtype)
-    keep = (weight > 0) & (y >= 0) & (y < H) & (x >= 0) & (x < W)
-    ray = torch.arange(n, device=cols.device)[:, None]
-    target = (ray * H + y) * W + x
-    index = torch.arange(N, device=cols.device).expand(4, n, N)
-    return target[keep], weight[keep], index[keep]
+    fy, fx = (ty - y0).to(dtype), (tx - x0).to(dtype)
+    y0, x0 = y0.long(), x0.long()
+    gy, gx = 1 - fy, 1 - fx
+    weight = torch.stack([gy * gx, gy * fx, fy * gx, fy * fx])  # corners (0,0) (0,1) (1,0) (1,1)
+    in_y = torch.stack([(y0 >= 0) & (y0 < H), (y0 >= -1) & (y0 < H - 1)])
+    in_x = torch.stack([(x0 >= 0) & (x0 < W), (x0 >= -1) & (x0 < W - 1)])
+    keep = (weight > 0) & in_y[[0, 0, 1, 1]] & in_x[[0, 1, 0, 1]]
+    index = torch.nonzero(keep.reshape(-1)).reshape(-1)  # (corner, ray, source) flat
+    corner, rest = index // (n * N), index % (n * N)
+    ray, source = rest // N, rest % N
+    target = ((ray * H + y0.reshape(-1)[rest] + corner // 2) * W + x0.reshape(-1)[rest] + corner % 2)
+    return target, weight.reshape(-1)[index], source
 
 
 def _nearest(target: Tensor, prox: Tensor, size: int, tol: float) -> Tensor:
@@ -288,22 +288,24 @@ def _views(colour: Tensor, prox: Tensor, fill_colour: Tensor, fill_prox: Tensor,
     n = cols.shape[0]
     size = n * H * W
     target, weight, source = _splats(cols, rows, src, m, H, W, wp, colour.dtype)
-    p = prox[source]
+    p, col = prox[source], colour[source]
     out = colour.new_zeros(size, C)
     transmit = colour.new_ones(size)
     seen = colour.new_zeros(size)  # 1 - transmit, summed so that a float32 sliver is kept
     tiny = torch.finfo(colour.dtype).tiny
     for k in range(PEELS):
+        # Most contributions go in the first peel: the peel is a weight mask, the
+        # few left over are gathered for the next.
         take = _nearest(target, p, size, tol) if k < PEELS - 1 else torch.ones_like(p, dtype=torch.bool)
-        cover, premult = _accumulate(target[take], weight[take], colour[source[take]], size)
+        cover, premult = _accumulate(target, weight * take, col, size)
         alpha = cover.clamp(max=1)
         out += (transmit * alpha / cover.clamp_min(tiny))[:, None] * premult
         seen += transmit * alpha
         transmit = transmit * (1 - alpha)
-        rest = ~take
-        if not bool(rest.any()):
+        rest = torch.nonzero(~take).reshape(-1)
+        if not rest.numel():
             break
-        target, weight, source, p = target[rest], weight[rest], source[rest], p[rest]
+        target, weight, col, p = target[rest], weight[rest], col[rest], p[rest]
     if fill_src.numel():
         cols, rows = move(fill_prox)
         target, weight, source = _splats(cols, rows, fill_src, m, H, W, wp, colour.dtype)
