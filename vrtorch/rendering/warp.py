@@ -242,8 +242,9 @@ def _splats(cols: Tensor, rows: Tensor, src: Tensor, m: int, H: int, W: int, wp:
     """Bilinear forward splats of the padded frame's pixels ``src`` (N,) (flat
     indices, frame width ``wp``, border ``m``) moved by ``(cols, rows)`` (n, N)
     pixels: ``(target, weight, source)`` of every contribution with a weight
-    > 0 that lands in the ``H x W`` frame, target indexing (ray, row, column)
-    and source indexing ``src`` (0 for its first pixel)."""
+    > 0 in ``dtype`` (one that rounds to 0 must not take part in a pixel's
+    depth test) that lands in the ``H x W`` frame, target indexing (ray, row,
+    column) and source indexing ``src`` (0 for its first pixel)."""
     n, N = cols.shape
     ty = (src // wp - m)[None] + rows
     tx = (src % wp - m)[None] + cols
