@@ -53,8 +53,8 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
             warped by its depth through each of ``REFERENCE.samples`` pupil
             samples, nearer over farther, and the views averaged
             (``vrtorch.rendering.warp``): the truth wherever it depends only
-            on what the image shows, and minutes where the others take
-            seconds; the report carries its sampling noise.
+            on what the image shows, at a thousand times the others' cost;
+            the report carries its sampling noise.
             ``layer_spacing``, ``method="wave"``, ``assignment="hard"`` and a
             ``PSFStack`` do not apply to it; ``psf_cache`` is not used.
         assignment: ``"soft"`` (two nearest layers, linear weights) or

@@ -39,8 +39,8 @@ truth wherever the truth depends only on what the pinhole view shows
 rounding there (tests/rendering/test_warp_reference.py).
 
 Cost: every pupil sample splats every pixel, about ``SECONDS_PER_SPLAT`` per
-sample and padded pixel (4096 samples at 256 x 192 take minutes on one
-core; see docs/benchmarks.md).
+sample and padded pixel (4096 samples at 256 x 192 take a minute or two on
+one core, a thousand times quality high; see docs/benchmarks.md).
 """
 from __future__ import annotations
 
@@ -66,7 +66,7 @@ from vrtorch.rendering.settings import DEFAULT_MEMORY_BYTES, JUMP_BLUR_PX, REFER
 __all__ = ["WarpPlan", "WarpReport", "plan_warp", "execute_warp", "render_warp"]
 
 PEELS = 4  # depth peels per pixel and view; the last takes whatever is left
-SECONDS_PER_SPLAT = 8e-7  # per pupil sample and padded pixel (2-core x86_64, 1 thread, 2026-12-19)
+SECONDS_PER_SPLAT = 3e-7  # per pupil sample and padded pixel (2-core x86_64, 1 thread, 2026-12-19)
 BYTES_PER_SPLAT = 160  # peak bytes per splatted pixel and sample of one chunk (4 corners)
 CHUNK_SPLATS = 1 << 16  # pixels x samples per chunk: larger chunks run slower (caches)
 
