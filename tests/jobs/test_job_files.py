@@ -120,7 +120,7 @@ BAD = [
     ("name: j\nscenes:\n  - builtin: room\neyes:\n  - builtin: emmetrope\nrender:\n  qualty: draft\n", [],
      r"job.yaml:7: render.qualty: unknown key; expected one of: quality, method, channels"),
     ("name: j\nscenes:\n  - builtin: room\neyes:\n  - builtin: emmetrope\n", ["render.quality=best"],
-     r"job.yaml: render.quality: expected 'draft', 'default' or 'high', got 'best'"),
+     r"job.yaml: render.quality: expected 'draft', 'default', 'high' or 'reference', got 'best'"),
     ("name: j\nscenes:\n  - builtin: room\neyes:\n  - builtin: emmetrope\n  - builtin: nobody\n", [],
      r"job.yaml:6: eyes.1.builtin: builtin:nobody: unknown built-in patient 'nobody'; expected one of: astigmat"),
     ("name: j\nscenes:\n  - image: missing.png\n    depth: d.exr\n    fov_deg: 40\neyes:\n  - builtin: emmetrope\n",
@@ -175,7 +175,7 @@ def test_an_overridden_value_is_not_blamed_on_the_file_line(write_job, tiny_job)
     block, value = text.index("render:") + 1, text.index("  quality: draft") + 1
     # the enclosing block's line, not the line of the value --set replaced
     with pytest.raises(ConfigError, match=rf"job.yaml:{block}: render.quality: expected 'draft', "
-                                          "'default' or 'high', got 'best'"):
+                                          "'default', 'high' or 'reference', got 'best'"):
         load_job(path, ["render.quality=best"])
     with pytest.raises(ConfigError, match=rf"job.yaml:{value}: render.quality: expected 'draft'"):
         load_job(write_job(tiny_job(render={"quality": "best"})))

@@ -17,7 +17,7 @@ import torch.nn.functional as F
 from vrtorch import ThinLens, Wavefront, plan_render, psf_stack, render
 from vrtorch.bench.metrics import score
 from vrtorch.bench.occlusion import occlusion_cases, truth_of
-from vrtorch.errors import ArgumentError
+from vrtorch.errors import ArgumentError, ConfigError
 from vrtorch.rendering.planes import render_planes_reference
 from vrtorch.rendering.warp import WarpPlan, WarpReport, render_warp
 from vrtorch.scenes.layered import Plane, layered_scene
@@ -253,6 +253,11 @@ def test_job_key_plans_a_warp(tmp_path):
     (tmp_path / "job.yaml").write_text(yaml.safe_dump(job))
     task = load_job(tmp_path / "job.yaml", (), tmp_path / "out").tasks[0]
     assert isinstance(plan_task(task), WarpPlan)
+    for extra, word in (({"render": {"quality": "reference", "layer_spacing": 0.2}}, "layer_spacing"),
+                        ({"output": {"extras": ["psf_sheet"]}}, "psf_sheet")):
+        (tmp_path / "bad.yaml").write_text(yaml.safe_dump({**job, **extra}))
+        with pytest.raises(ConfigError, match=word):
+            load_job(tmp_path / "bad.yaml", (), tmp_path / "out")
 
 
 @pytest.mark.slow

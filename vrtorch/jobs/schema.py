@@ -237,6 +237,18 @@ class RenderSpec(ConfigModel):
     layer_spacing: Optional[bounded(1e-4, 10.0, "D")] = None
     seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = 0  # ray sampling
 
+    @model_validator(mode="after")
+    def _reference_has_no_layers(self) -> RenderSpec:
+        if self.quality == "reference":
+            unused = [k for k, bad in (("layer_spacing", self.layer_spacing is not None),
+                                       ("method: wave", self.method == "wave"),
+                                       ("assignment: hard", self.assignment == "hard")) if bad]
+            if unused:
+                raise _fail("choice", f"expected no {', '.join(f'`{k}`' for k in unused)} with "
+                                      "`quality: reference` (no layers or PSFs: the image is warped "
+                                      "through each pupil ray)")
+        return self
+
 
 def _template(text: str) -> str:
     try:
@@ -311,6 +323,9 @@ class JobConfig(ConfigModel):
     def _some_optics(self) -> JobConfig:
         if not self.eyes and not self.cameras:
             raise _fail("choice", "expected at least one entry in `eyes` or `cameras`, got none")
+        if self.render.quality == "reference" and "psf_sheet" in self.output.extras:
+            raise _fail("choice", "expected no `psf_sheet` in `output.extras` with `render.quality: "
+                                  "reference` (it renders without PSFs)")
         if self.tasks is not None and (self.pupils_mm is not None or self.focus is not None):
             raise _fail("choice", "expected `pupils_mm` and `focus` in each task when `tasks` "
                                   "is given, got them at the top level too")
