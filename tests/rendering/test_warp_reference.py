@@ -217,6 +217,13 @@ def test_batch_equals_one_by_one():
         # (The batch's wider depth range widens the border; chunks and sums differ.)
         assert torch.allclose(both.image[i:i + 1], one.image, atol=1e-12)
         assert torch.allclose(both.report.noise[i:i + 1], one.report.noise, atol=1e-12)
+    # One eye per image: each image as it would be alone.
+    eyes = [eye, Wavefront.from_refraction(-2.0, pupil_mm=3.0)]
+    each = render(torch.cat(images), torch.cat(depths), eyes, fov_deg=6.0, accommodation=[0.3, 0.0],
+                  quality="reference", channels="mono")
+    alone = render(images[1], depths[1], eyes[1], fov_deg=6.0, quality="reference", channels="mono")
+    assert len(each.report) == 2 and isinstance(each.report[1], WarpReport)
+    assert torch.allclose(each.image[1:], alone.image, atol=1e-12)
 
 
 def test_plan_says_what_it_does_and_bad_settings_are_clear_errors():
