@@ -234,12 +234,24 @@ class RenderSpec(ConfigModel):
     ``seed`` seeds the ray sampling; 0 is :func:`vrtorch.render`'s own
     sampling, so a job's default render is the one ``vrtorch render`` makes."""
 
-    quality: Literal["draft", "default", "high"] = "default"
+    quality: Literal["draft", "default", "high", "reference"] = "default"
     method: Literal["rays", "wave"] = "rays"
     channels: Optional[Literal["mono", "rgb"]] = None  # default: rgb for eyes on colour scenes
     assignment: Literal["soft", "hard"] = "soft"
     layer_spacing: Optional[bounded(1e-4, 10.0, "D")] = None
     seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = 0  # ray sampling
+
+    @model_validator(mode="after")
+    def _reference_has_no_layers(self) -> RenderSpec:
+        if self.quality == "reference":
+            unused = [k for k, bad in (("layer_spacing", self.layer_spacing is not None),
+                                       ("method: wave", self.method == "wave"),
+                                       ("assignment: hard", self.assignment == "hard")) if bad]
+            if unused:
+                raise _fail("choice", f"expected no {', '.join(f'`{k}`' for k in unused)} with "
+                                      "`quality: reference` (no layers or PSFs: the image is warped "
+                                      "through each pupil ray)")
+        return self
 
 
 def _template(text: str) -> str:
@@ -315,6 +327,9 @@ class JobConfig(ConfigModel):
     def _some_optics(self) -> JobConfig:
         if not self.eyes and not self.cameras:
             raise _fail("choice", "expected at least one entry in `eyes` or `cameras`, got none")
+        if self.render.quality == "reference" and "psf_sheet" in self.output.extras:
+            raise _fail("choice", "expected no `psf_sheet` in `output.extras` with `render.quality: "
+                                  "reference` (it renders without PSFs)")
         if self.tasks is not None and (self.pupils_mm is not None or self.focus is not None):
             raise _fail("choice", "expected `pupils_mm` and `focus` in each task when `tasks` "
                                   "is given, got them at the top level too")
