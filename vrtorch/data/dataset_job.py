@@ -228,11 +228,10 @@ def _image_size(path: Path) -> tuple[int, int]:
 def _write_npy(path: Path, array) -> None:
     import numpy as np
 
-    from vrtorch.io.atomic import write_bytes
+    from vrtorch.io.atomic import atomic_open
 
-    buffer = io.BytesIO()
-    np.save(buffer, np.ascontiguousarray(array, dtype=np.float32))
-    write_bytes(path, buffer.getvalue())
+    with atomic_open(path) as f:
+        np.save(f, np.ascontiguousarray(array, dtype=np.float32))
 
 
 def _row(job: DatasetJob, sample: Sample, item: dict, files: list[str]) -> dict:
