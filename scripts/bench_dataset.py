@@ -12,8 +12,8 @@
    proximity, batched), and depth-aware: ``render`` of a tilted plane
    (0.4 to 5 m, several layers) with one eye per image. The PSF cache is off
    (``cache_bytes=0``): every pair builds its own PSF.
-3. The plane dataset through a DataLoader with 0, 1 and 2 workers (workers x
-   torch threads never exceed the cores).
+3. The plane dataset through a DataLoader with 0 workers (the main process,
+   all cores' threads), 1 and 2 workers (one torch thread each).
 
 deepinv is a benchmark-only peer: it lives in ``.venv-bench`` (docs/benchmarks.md
 says how to make it), never in vrtorch's environment; without it the deepinv
@@ -184,10 +184,6 @@ def kernel_sizes(src, crop: int) -> list[int]:
     return sizes
 
 
-def _threads(worker_id: int) -> None:
-    torch.set_num_threads(max(1, CORES // torch.utils.data.get_worker_info().num_workers))
-
-
 def section_workers(rep: Report, quick: bool, pairs: int, batch: int) -> None:
     crop = 64 if quick else 512
     rep.say(f"## 3. The plane dataset through a DataLoader ({pairs} pairs, rgb, batches of {batch})")
@@ -197,19 +193,18 @@ def section_workers(rep: Report, quick: bool, pairs: int, batch: int) -> None:
         ds = AberrationDataset(images(crop), length=pairs, crop=crop, pixel_arcmin=PIXEL_ARCMIN,
                                channels="rgb", quality=QUALITY_NAME, cache_bytes=0,
                                eyes=EyeSampler(seed=4))
-        torch.set_num_threads(CORES if workers == 0 else 1)
-        loader = DataLoader(ds, batch_size=batch, num_workers=workers, persistent_workers=workers > 0,
-                            worker_init_fn=_threads if workers else None)
+        # DataLoader workers run one torch thread each (its default): more OpenMP
+        # threads in a forked worker can deadlock, and 2 workers x 1 fill the cores.
+        loader = DataLoader(ds, batch_size=batch, num_workers=workers, persistent_workers=workers > 0)
         for _ in loader:  # warm-up epoch (starts the workers)
             pass
         t = time.perf_counter()
         for _ in loader:
             pass
         seconds = time.perf_counter() - t
-        threads = CORES if workers == 0 else max(1, CORES // workers)
+        threads = CORES if workers == 0 else 1
         rows.append([workers, threads, f"{pairs / seconds:.1f}"])
         data[workers] = pairs / seconds
-    torch.set_num_threads(CORES)
     rep.table(["workers", "torch threads each", "pairs/s"], rows)
     rep.say()
     rep.data["workers"] = data

@@ -90,3 +90,19 @@ def test_bench_seed_table1_quick(tmp_path):
     with open(tmp_path / "bench_seed_table1.csv") as f:
         rows = [r["row"] for r in csv.DictReader(f)]
     assert rows == ["DPSFs", "figure 1", "figure 4", "figure 5a", "figure 5b", "rack 6a", "rack 6b", "rack 6c"]
+
+
+def test_bench_fresh_eye_quick(tmp_path):
+    run_quick("bench_fresh_eye.py", tmp_path, timeout=120)
+    table = (tmp_path / "bench_fresh_eye.md").read_text()
+    assert "| 0 |" in table and "median PSF share" in table
+
+
+@pytest.mark.slow
+def test_bench_dataset_quick(tmp_path):
+    run_quick("bench_dataset.py", tmp_path, timeout=600)
+    table = (tmp_path / "bench_dataset.md").read_text()
+    for heading in ("## 1.", "## 2.", "## 3."):
+        assert heading in table
+    data = json.loads((tmp_path / "bench_dataset.json").read_text())
+    assert set(data["workers"]) == {"0", "1", "2"} and min(data["pairs"]["layers"]) >= 4
