@@ -404,21 +404,24 @@ def _lines(out):
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_sigkill_at_random_moments_then_rerun(photos, tmp_path, seed):
-    path = job_file(photos, name=f"kill{seed}.yaml", count=10, eyes={"pupil_mm": [3.0, 5.0]},
+    # Samples heavy enough (48 px, RGB ray PSFs of a new eye each) that a quiet
+    # machine does not finish a batch of 8 before the kill lands.
+    path = job_file(photos, name=f"kill{seed}.yaml", count=24, crop=48, eyes={"pupil_mm": [3.0, 5.0]},
+                    render={"quality": "draft", "channels": "rgb", "method": "rays"},
                     output={"extras": ["depth"], "webdataset": {"samples_per_shard": 4}})
     ref = tmp_path / "ref"
     assert run(path, "-o", ref) == 0
     want = contents(ref)
     out = tmp_path / "out"
     kills = kill_at_random_moments(lambda: _start(path, out), lambda: _lines(out),
-                                   lambda: len(completed(out)) >= 10, seed)
+                                   lambda: len(completed(out)) >= 24, seed)
     assert kills >= 2
     final = _start(path, out)
     _, err = final.communicate(timeout=300)
     assert final.returncode == 0, err
     done = done_records(out)
     assert Counter(r["key"] for r in done).most_common(1)[0][1] == 1  # no sample recorded twice
-    assert sorted(r["index"] for r in done) == list(range(10))
+    assert sorted(r["index"] for r in done) == list(range(24))
     assert contents(out) == want  # every pair, extra, tar and metadata row, valid
     assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]
 

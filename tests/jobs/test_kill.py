@@ -63,8 +63,9 @@ def test_sigint_stops_after_the_current_task(write_job, tiny_job, tmp_path, reco
     sets, ray = [], []
     if executor == "ray":
         pytest.importorskip("ray")
-        # two Ray tasks of 6; 256 px tasks (about 0.2 s) outlast the stop flag's round trip
-        sets, ray = ["--set", "scenes.0.width=256"], ["--executor", "ray", "--workers", "2"]
+        # two Ray tasks of 6; 1024 px tasks (about 1 s on a quiet machine) outlast the stop
+        # flag's round trip (at 256 and 512 px a quiet machine could finish every task first)
+        sets, ray = ["--set", "scenes.0.width=1024"], ["--executor", "ray", "--workers", "2"]
     path, out = write_job(_job(tiny_job)), tmp_path / "out"
     proc = _start(path, out, *sets, *ray)
     while not records(out) and proc.poll() is None:
