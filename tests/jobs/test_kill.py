@@ -35,15 +35,16 @@ def _lines(out):
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_sigkill_at_random_moments_then_rerun(write_job, tiny_job, tmp_path, records, seed):
-    path = write_job(_job(tiny_job))
-    assert main(["run", str(path), "-o", str(tmp_path / "ref"), "--quiet"]) == 0
+    # 256 px tasks: at 64 px a quiet machine rendered all 12 before a second kill could land.
+    path, sets = write_job(_job(tiny_job)), ["--set", "scenes.0.width=256"]
+    assert main(["run", str(path), "-o", str(tmp_path / "ref"), "--quiet", *sets]) == 0
     want = {r["name"]: r["outputs"][0]["sha256"] for r in records(tmp_path / "ref")}
     assert len(want) == 12
     out = tmp_path / "out"
-    kills = kill_at_random_moments(lambda: _start(path, out), lambda: _lines(out),
+    kills = kill_at_random_moments(lambda: _start(path, out, *sets), lambda: _lines(out),
                                    lambda: len(completed(out)) >= 12, seed)
     assert kills >= 2
-    final = _start(path, out)
+    final = _start(path, out, *sets)
     _, err = final.communicate(timeout=300)
     assert final.returncode == 0, err
     done = records(out)
