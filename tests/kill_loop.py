@@ -4,6 +4,14 @@ import signal
 import time
 
 
+def manifest_lines(folder) -> int:
+    """Records in ``folder``'s main manifest so far (0 before it exists)."""
+    try:
+        return (folder / "manifest.jsonl").read_text().count("\n")
+    except FileNotFoundError:
+        return 0
+
+
 def kill_at_random_moments(start, lines, finished, seed: int, *, kills: int = 4) -> int:
     """Start a run (``start()`` returns its Popen) and SIGKILL it after a random
     number (0-3) of new manifest records (``lines()``), somewhere inside the

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from kill_loop import kill_at_random_moments
+from kill_loop import kill_at_random_moments, manifest_lines
 import torch
 import yaml
 
@@ -394,13 +394,6 @@ def _start(path, out):
                             env={**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"})
 
 
-def _lines(out):
-    try:
-        return (out / "manifest.jsonl").read_text().count("\n")
-    except FileNotFoundError:
-        return 0
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_sigkill_at_random_moments_then_rerun(photos, tmp_path, seed):
@@ -413,7 +406,7 @@ def test_sigkill_at_random_moments_then_rerun(photos, tmp_path, seed):
     assert run(path, "-o", ref) == 0
     want = contents(ref)
     out = tmp_path / "out"
-    kills = kill_at_random_moments(lambda: _start(path, out), lambda: _lines(out),
+    kills = kill_at_random_moments(lambda: _start(path, out), lambda: manifest_lines(out),
                                    lambda: len(completed(out)) >= 24, seed)
     assert kills >= 2
     final = _start(path, out)

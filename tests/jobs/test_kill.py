@@ -8,7 +8,7 @@ import time
 from collections import Counter
 
 import pytest
-from kill_loop import kill_at_random_moments
+from kill_loop import kill_at_random_moments, manifest_lines
 
 from vrtorch.cli import main
 from vrtorch.jobs.manifest import completed, file_sha256
@@ -25,13 +25,6 @@ def _start(path, out, *extra):
                             env={**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"})
 
 
-def _lines(out):
-    try:
-        return (out / "manifest.jsonl").read_text().count("\n")
-    except FileNotFoundError:
-        return 0
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_sigkill_at_random_moments_then_rerun(write_job, tiny_job, tmp_path, records, seed):
@@ -41,7 +34,7 @@ def test_sigkill_at_random_moments_then_rerun(write_job, tiny_job, tmp_path, rec
     want = {r["name"]: r["outputs"][0]["sha256"] for r in records(tmp_path / "ref")}
     assert len(want) == 12
     out = tmp_path / "out"
-    kills = kill_at_random_moments(lambda: _start(path, out, *sets), lambda: _lines(out),
+    kills = kill_at_random_moments(lambda: _start(path, out, *sets), lambda: manifest_lines(out),
                                    lambda: len(completed(out)) >= 12, seed)
     assert kills >= 2
     final = _start(path, out, *sets)

@@ -38,7 +38,7 @@ from pathlib import Path
 
 from vrtorch._version import __version__
 from vrtorch.data.dataset_schema import DatasetJobConfig
-from vrtorch.errors import ArgumentError, ConfigError
+from vrtorch.errors import ArgumentError
 from vrtorch.jobs.manifest import Manifest, completed, file_sha256, read_records, versions
 
 __all__ = ["DatasetJob", "Sample", "load_dataset_job", "run_dataset", "sample_table",
@@ -153,22 +153,11 @@ def load_dataset_job(spec: str | os.PathLike, overrides=(),
         ConfigError: naming the file, line and key path: invalid keys or values,
             no images, a missing depth map, an image smaller than the crop.
     """
-    from vrtorch.config.loading import _load_yaml_with_lines, parse_model, resolve_config_path
     from vrtorch.data.dataset import IMAGE_SUFFIXES
     from vrtorch.io.names import safe_name
-    from vrtorch.jobs.tasks import _first_line, _Located, apply_override
+    from vrtorch.jobs.tasks import read_job_file
 
-    path = resolve_config_path(spec, "jobs")
-    data, lines = _load_yaml_with_lines(path)
-    for text in overrides:
-        data = apply_override(data, text)
-        parts = tuple(text.split("=", 1)[0].strip().split("."))  # no longer on the file's line
-        lines = {k: v for k, v in lines.items() if k[:len(parts)] != parts}
-    try:
-        config = parse_model(DatasetJobConfig, data, path, lines=lines)
-    except ConfigError as e:
-        raise _first_line(e) from None
-    at = _Located(str(path), lines)
+    config, path, at = read_job_file(spec, DatasetJobConfig, overrides)
     if config.eyes is not None and config.cameras is not None:
         raise at.error(("cameras",), "expected `eyes` or `cameras`, got both")
     base, im = path.parent, config.images
@@ -348,20 +337,13 @@ def run_dataset(job: DatasetJob, *, shard: tuple[int, int] | None = None, worker
     and the WebDataset shards. Returns a :class:`vrtorch.jobs.RunSummary`."""
     from tqdm import tqdm
 
-    from vrtorch.jobs.run import RunSummary, _StopFlag, cpu_cores, manifest_name
-    from vrtorch.jobs.tasks import shard_tasks
+    from vrtorch.jobs.run import _StopFlag, cpu_cores, manifest_name, pending
 
     if not 1 <= workers <= cpu_cores():
         raise ArgumentError(f"--workers: expected 1..{cpu_cores()} (this machine's cores), got {workers}")
     log = log or (lambda text: None if quiet else tqdm.write(text, file=sys.stdout))
     t0 = time.perf_counter()
-    summary = RunSummary()
-    samples = shard_tasks(job.samples, shard)
-    proven = completed(job.folder)
-    todo = [s for s in samples if s.key not in proven]
-    summary.skipped = [s.index for s in samples if s.key in proven]
-    if summary.skipped:
-        log(f"{len(summary.skipped)} of {len(samples)} samples already done (manifest), skipped")
+    todo, summary = pending(job.samples, shard, job.folder, "samples", log)
     bar = tqdm(total=len(todo), desc=job.name, unit="pair", disable=quiet or None, file=sys.stderr)
 
     def on_record(r):

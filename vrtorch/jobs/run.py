@@ -442,13 +442,7 @@ def run_job(job: Job, *, shard: tuple[int, int] | None = None, workers: int = 1,
                             + f", got {workers}")
     log = log or (lambda text: None if quiet else tqdm.write(text, file=sys.stdout))
     t0 = time.perf_counter()
-    summary = RunSummary()
-    tasks = shard_tasks(job.tasks, shard)
-    proven = completed(job.folder)
-    todo = [t for t in tasks if t.key not in proven]
-    summary.skipped = [t.index for t in tasks if t.key in proven]
-    if summary.skipped:
-        log(f"{len(summary.skipped)} of {len(tasks)} tasks already done (manifest), skipped")
+    todo, summary = pending(job.tasks, shard, job.folder, "tasks", log)
     bar = tqdm(total=len(todo), desc=job.name, unit="task", disable=quiet or None, file=sys.stderr)
 
     def on_record(r):
@@ -478,6 +472,20 @@ def run_job(job: Job, *, shard: tuple[int, int] | None = None, workers: int = 1,
         summary.previews = write_previews(job, shard)
     summary.seconds = time.perf_counter() - t0
     return summary
+
+
+def pending(items, shard, folder, noun: str, log) -> tuple[list, RunSummary]:
+    """The items of ``shard`` (tasks or samples, each with ``key`` and
+    ``index``) that the manifests in ``folder`` do not prove done, and a
+    summary listing the skipped ones (logged)."""
+    summary = RunSummary()
+    mine = shard_tasks(items, shard)
+    proven = completed(folder)
+    todo = [t for t in mine if t.key not in proven]
+    summary.skipped = [t.index for t in mine if t.key in proven]
+    if summary.skipped:
+        log(f"{len(summary.skipped)} of {len(mine)} {noun} already done (manifest), skipped")
+    return todo, summary
 
 
 def _run_processes(job: Job, todo: list[Task], shard, workers: int, on_record,

@@ -224,14 +224,12 @@ def _first_line(error: ConfigError) -> ConfigError:
     return ConfigError(f"{lines[0]} (and {len(lines) - 1} more problem{'s' * (len(lines) > 2)})")
 
 
-def load_job(spec: str | os.PathLike, overrides=(), out: str | os.PathLike | None = None) -> Job:
-    """Read, override, validate and expand a job file (see the module docs).
-
-    Args:
-        spec: a job YAML path, or ``builtin:NAME`` (``vrtorch/builtin/jobs``).
-        overrides: ``"key.path=value"`` strings (``--set``), applied in order.
-        out: output folder replacing ``output.folder``.
-    """
+def read_job_file(spec, model, overrides=()):
+    """``(config, path, located)``: the job file ``spec`` (a path or
+    ``builtin:NAME`` in ``vrtorch/builtin/jobs``) read with ``overrides``
+    (``"key.path=value"``, in order) applied and validated as ``model``;
+    ``located`` turns a key path into an error naming the file and line.
+    Shared by batch jobs and dataset jobs."""
     path = resolve_config_path(spec, "jobs")
     data, lines = _load_yaml_with_lines(path)
     for text in overrides:
@@ -241,10 +239,21 @@ def load_job(spec: str | os.PathLike, overrides=(), out: str | os.PathLike | Non
         parts = tuple(text.split("=", 1)[0].strip().split("."))
         lines = {k: v for k, v in lines.items() if k[:len(parts)] != parts}
     try:
-        config = parse_model(JobConfig, data, path, lines=lines)
+        config = parse_model(model, data, path, lines=lines)
     except ConfigError as e:
         raise _first_line(e) from None
-    at = _Located(str(path), lines)
+    return config, path, _Located(str(path), lines)
+
+
+def load_job(spec: str | os.PathLike, overrides=(), out: str | os.PathLike | None = None) -> Job:
+    """Read, override, validate and expand a job file (see the module docs).
+
+    Args:
+        spec: a job YAML path, or ``builtin:NAME`` (``vrtorch/builtin/jobs``).
+        overrides: ``"key.path=value"`` strings (``--set``), applied in order.
+        out: output folder replacing ``output.folder``.
+    """
+    config, path, at = read_job_file(spec, JobConfig, overrides)
     base = path.parent
     folder = Path(out) if out is not None else Path(config.output.folder or f"out/{safe_name(config.name)}")
     hashes: dict[str, str] = {}
