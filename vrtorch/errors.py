@@ -84,11 +84,26 @@ def check_choice(name: str, value, choices, error: type[VrtorchError] = Argument
     return value
 
 
+def all_finite(tensor) -> bool:
+    """Whether a floating-point tensor holds no NaN or infinity: its minimum and
+    maximum in one pass (NaN propagates into both), many times faster than
+    ``isfinite`` (which writes a mask), so the mask is only made to say where."""
+    import torch
+
+    if tensor.numel() == 0 or not tensor.is_floating_point():
+        return True
+    lo, hi = torch.aminmax(tensor.detach())
+    return bool(torch.isfinite(lo) & torch.isfinite(hi))
+
+
 def check_finite(name: str, tensor, error: type[VrtorchError] = OpticsError) -> None:
     """Raise ``error`` if ``tensor`` holds NaN or infinity, saying how many and where."""
     import torch
 
-    bad = ~torch.isfinite(torch.as_tensor(tensor))
+    tensor = torch.as_tensor(tensor)
+    if all_finite(tensor):
+        return
+    bad = ~torch.isfinite(tensor)
     if bool(bad.any()):
         first = tuple(int(i) for i in torch.nonzero(bad)[0])
         raise error(

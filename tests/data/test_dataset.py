@@ -31,6 +31,26 @@ def test_items_do_not_depend_on_workers_batches_or_order(images):
         assert torch.equal(got, one_by_one), (workers, batch)
 
 
+@pytest.mark.parametrize("depth", ["tilted", "map"])
+def test_items_with_depth_rendered_together_equal_each_alone(images, depth):
+    """Crops with depth go through one render with one eye each; every item is
+    the one it would be alone (rays, so the batched ray sampling is exercised)."""
+    maps = [1 / torch.linspace(3.0, 0.2, img.shape[-2])[None, :, None].expand(1, *img.shape[-2:]).contiguous()
+            for img in images] if depth == "map" else None
+    ds = AberrationDataset(images, length=4, eyes=EyeSampler(seed=3), crop=32, channels="mono",
+                           pixel_arcmin=1.5, depth="tilted", tilt_d=(1.0, 2.0), depths=maps,
+                           return_psf=True)
+    together = ds.__getitems__([0, 1, 2, 3])
+    for k, item in enumerate(together):
+        alone = AberrationDataset(images, length=4, eyes=EyeSampler(seed=3), crop=32, channels="mono",
+                                  pixel_arcmin=1.5, depth="tilted", tilt_d=(1.0, 2.0), depths=maps,
+                                  return_psf=True)[k]
+        prox = 1 / item["depth"]
+        assert float(prox.amax() - prox.amin()) > 0.5  # diopters: several layers
+        for key in ("aberrated", "psf", "depth"):
+            assert torch.equal(item[key], alone[key]), (k, key)
+
+
 def test_stream_yields_the_same_items_in_any_number_of_workers(images):
     ds = AberrationDataset(images, eyes=EyeSampler(seed=5), **FAST)
     plain = sorted(int(i) for b in DataLoader(AberrationStream(ds, 4), batch_size=1) for i in b["index"])

@@ -74,6 +74,15 @@ def _fit(psf: Tensor, size: int) -> Tensor:
     return psf[..., -d:d, -d:d].contiguous()
 
 
+def _stacked(prepared: list[tuple]) -> tuple[Tensor, Tensor]:
+    """The prepared items' sharp crops (B, C, crop, crop) and depths (B, 1, crop, crop)."""
+    shapes = {(c.shape[0], c.dtype) for _, c, _ in prepared}
+    if len(shapes) > 1:
+        raise ShapeError("images (rendered together)", "one channel count and dtype",
+                         sorted(str(s) for s in shapes))
+    return torch.stack([c for _, c, _ in prepared]), torch.stack([d for _, _, d in prepared])
+
+
 class AberrationDataset(Dataset):
     """Sharp and aberrated crops, one drawn eye per item.
 
@@ -233,9 +242,11 @@ class AberrationDataset(Dataset):
             done = self._plane_items([indices[b] for b in flat], [prepared[b] for b in flat])
             for b, item in zip(flat, done):
                 out[b] = item
-        for b, index in enumerate(indices):
-            if out[b] is None:
-                out[b] = self._layered_item(index, *prepared[b])
+        layered = [b for b, item in enumerate(out) if item is None]
+        if layered:
+            done = self._layered_items([indices[b] for b in layered], [prepared[b] for b in layered])
+            for b, item in zip(layered, done):
+                out[b] = item
         return out
 
     def _item(self, index: int, sample, sharp: Tensor, aberrated: Tensor, depth: Tensor,
@@ -252,13 +263,8 @@ class AberrationDataset(Dataset):
         from vrtorch.rendering.settings import QUALITY
 
         samples = [s for s, _, _ in prepared]
-        crops = [c for _, c, _ in prepared]
-        depths = [d for _, _, d in prepared]
-        shapes = {(c.shape[0], c.dtype) for c in crops}
-        if len(shapes) > 1:
-            raise ShapeError("images (rendered together)", "one channel count and dtype",
-                             sorted(str(s) for s in shapes))
-        C, dtype = shapes.pop()
+        crops, depths = _stacked(prepared)
+        C, dtype = crops.shape[1], crops.dtype
         # Each PSF at the proximity the renderer reads off the plane's depth (1 / (1 / P)
         # can differ from P in the last bit), so the plane lies exactly on its slice.
         planes = [float(proximity_map(d[:, :1, :1])) for d in depths]
@@ -268,29 +274,37 @@ class AberrationDataset(Dataset):
                                   dtype=dtype, **psf_settings(s.optics, C, quality=quality, **kw))
                     for s, p in zip(samples, planes)]
         stacks = self.cache.get_many(requests)
-        result = render(torch.stack(crops), torch.stack(depths), stacks, fov_deg=self.fov_deg,
+        result = render(crops, depths, stacks, fov_deg=self.fov_deg,
                         accommodation=[s.accommodation for s in samples],
                         quality=self.render_kw["quality"])
         crop_energy = QUALITY[self.render_kw["quality"]].crop_energy
         out = []
         for b, (index, sample) in enumerate(zip(indices, samples)):
-            item = self._item(index, sample, crops[b], result.image[b], depths[b], planes[b])
+            item = self._item(index, sample, prepared[b][1], result.image[b], prepared[b][2], planes[b])
             if self.return_psf:  # the kernel the render applied
                 item["psf"] = _fit(stacks[b].trim(crop_energy).kernel(0), self.psf_size)
             out.append(item)
         return out
 
-    def _layered_item(self, index: int, sample, sharp: Tensor, depth: Tensor) -> dict:
+    def _layered_items(self, indices: list[int], prepared: list[tuple]) -> list[dict]:
+        """Crops with depth, rendered in layers: one ``render`` with one eye per
+        crop (each planned as it would be alone, the PSFs of all built together)."""
         from vrtorch.rendering import render
 
-        median = float((1 / depth.double()).median())  # proximity, D (1 / inf = 0)
-        result = render(sharp[None], depth[None], sample.optics, fov_deg=self.fov_deg,
-                        accommodation=sample.accommodation, psf_cache=self.cache, **self.render_kw)
-        item = self._item(index, sample, sharp, result.image[0], depth, median)
-        if self.return_psf:  # the render's PSF settings, at the median itself (not its layers)
-            request = result.report.plan.psf_request.with_proximities([median])
-            item["psf"] = _fit(self.cache.get(request).psf[0], self.psf_size)
-        return item
+        samples = [s for s, _, _ in prepared]
+        sharp, depth = _stacked(prepared)
+        result = render(sharp, depth, [s.optics for s in samples], fov_deg=self.fov_deg,
+                        accommodation=[s.accommodation for s in samples], psf_cache=self.cache,
+                        **self.render_kw)
+        out = []
+        for b, (index, sample) in enumerate(zip(indices, samples)):
+            median = float((1 / depth[b].double()).median())  # proximity, D (1 / inf = 0)
+            item = self._item(index, sample, prepared[b][1], result.image[b], prepared[b][2], median)
+            if self.return_psf:  # the render's PSF settings, at the median itself (not its layers)
+                request = result.report[b].plan.psf_request.with_proximities([median])
+                item["psf"] = _fit(self.cache.get(request).psf[0], self.psf_size)
+            out.append(item)
+        return out
 
 
 class AberrationStream(IterableDataset):

@@ -176,10 +176,12 @@ def convolve_jobs(jobs: list[ConvJob], *, memory_bytes: int = 1 << 30,
 def _kernel_spectrum(kernel: Tensor, n1: int, n2: int) -> Tensor:
     """rfft2 of the kernel placed with its centre at index (0, 0) (circular shift)."""
     k = kernel.shape[-1]
-    r = k // 2
+    offsets = torch.arange(k, device=kernel.device) - k // 2
     padded = kernel.new_zeros(kernel.shape[:-2] + (n1, n2))
-    padded[..., :k, :k] = kernel
-    return torch.fft.rfft2(padded.roll((-r, -r), dims=(-2, -1)))
+    # Written straight to its wrapped place: the values a roll of the whole padded
+    # array would give, without moving its zeros.
+    padded[..., (offsets % n1)[:, None], offsets % n2] = kernel
+    return torch.fft.rfft2(padded)
 
 
 def _fft_chunk(chunk: list[ConvJob], n1: int, n2: int, spectra: dict) -> None:

@@ -44,8 +44,13 @@ def execute(plan: RenderPlan, image: Tensor, depth_m: Tensor, psfs) -> RenderRes
         ``RenderResult``: image (B, C, H, W) in the input's dtype and device
         (the input is never modified) and the report of what was done.
     """
-    t_start = time.perf_counter()
     check_inputs(image, depth_m)
+    return execute_checked(plan, image, depth_m, psfs)
+
+
+def execute_checked(plan: RenderPlan, image: Tensor, depth_m: Tensor, psfs) -> RenderResult:
+    """:func:`execute` for inputs that ``check_inputs`` has passed."""
+    t_start = time.perf_counter()
     if tuple(image.shape) != tuple(plan.shape):
         raise ShapeError("image", f"{tuple(plan.shape)} (the plan's)", image.shape)
     if str(image.dtype).removeprefix("torch.") != plan.dtype or str(image.device) != plan.device:
@@ -85,8 +90,19 @@ def execute(plan: RenderPlan, image: Tensor, depth_m: Tensor, psfs) -> RenderRes
         jobs.append(ConvJob(data, kernel, kernel_id=k))
         where.append((b, s, k, (origin[0] + y0, origin[0] + y1, origin[1] + x0, origin[1] + x1)))
 
+    whole: list[ConvJob] = []  # jobs of images on one layer: colour only
     for b in range(B):
         present = [layer.index for layer in plan.layers if b in layer.images]
+        if not plan.occlusion[b] and len(present) == 1:
+            # The whole image on one layer (a plane on it): weight 1 everywhere, so
+            # its coverage blurs to the kernel's sum wherever the image is, and only
+            # the colour needs a convolution.
+            hide_zones.append(None)
+            k = present[0]
+            jobs.append(ConvJob(padded[b], kernels[k], kernel_id=(k, "colour")))
+            whole.append(jobs[-1])
+            where.append((b, k, k, (0, padded.shape[-2], 0, padded.shape[-1])))
+            continue
         if not plan.occlusion[b]:
             # A continuous surface: its layers add, so each is one job with its weights.
             hide_zones.append(None)
@@ -131,6 +147,9 @@ def execute(plan: RenderPlan, image: Tensor, depth_m: Tensor, psfs) -> RenderRes
 
     t0 = time.perf_counter()
     convolve_jobs(jobs, memory_bytes=plan.memory_bytes, lowres_radius=plan.lowres_radius)
+    for job in whole:
+        cover = job.kernel.sum(dim=(-2, -1))[:, None, None].expand(pc, *job.out.shape[-2:])
+        job.out = torch.cat([job.out, cover])
     convolve_seconds = time.perf_counter() - t0
 
     t0 = time.perf_counter()

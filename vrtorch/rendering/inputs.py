@@ -7,7 +7,7 @@ import math
 import torch
 from torch import Tensor
 
-from vrtorch.errors import ArgumentError, ShapeError, check_choice, check_range, check_shape
+from vrtorch.errors import ArgumentError, ShapeError, all_finite, check_choice, check_range, check_shape
 from vrtorch.psf.stack import ARCMIN_RAD
 from vrtorch.rendering.settings import QUALITIES
 from vrtorch.scenes import MAX_FOV_DEG
@@ -31,6 +31,8 @@ def proximity_map(depth_m: Tensor) -> Tensor:
     """Diopters ``1 / z`` (``inf`` -> 0) after checking that every depth is > 0, not
     NaN, and not so small that ``1 / z`` overflows the dtype (below ``1 / max``)."""
     prox = 1.0 / depth_m
+    if depth_m.numel() == 0 or (bool(depth_m.amin() > 0) and bool(torch.isfinite(prox.amax()))):
+        return prox  # two reductions (NaN fails both) instead of three masks
     bad = torch.isnan(depth_m) | (depth_m <= 0) | torch.isinf(prox)
     if bool(bad.any()):
         b, _, y, x = (int(v) for v in torch.nonzero(bad)[0])
@@ -58,6 +60,8 @@ def check_inputs(image: Tensor, depth_m: Tensor) -> None:
                                 f"images with vrtorch.io.read_image or .float() / 255), got {t.dtype}")
     if image.device != depth_m.device:
         raise ArgumentError(f"depth_m: expected the image's device {image.device}, got {depth_m.device}")
+    if all_finite(image):
+        return
     bad = ~torch.isfinite(image.detach())
     if bool(bad.any()):
         b, c, y, x = (int(v) for v in torch.nonzero(bad)[0])
@@ -78,7 +82,7 @@ def work_scale(image: Tensor) -> float:
     exact), so the work image peaks in [1, 2); ``2^(e - 1)`` is finite in the
     image's dtype where ``2^e`` may not be (float32's largest value is just
     under 2^128)."""
-    peak = float(image.detach().abs().max()) if image.numel() else 0.0
+    peak = max(abs(float(v)) for v in torch.aminmax(image.detach())) if image.numel() else 0.0
     low, high = SAFE_RANGE[image.dtype]
     return 2.0 ** (math.frexp(peak)[1] - 1) if peak > high or 0 < peak < low else 1.0
 

@@ -53,6 +53,12 @@ def layer_census(t: Tensor, soft: bool) -> tuple[list[int], Tensor, Tensor]:
     B, _, H, W = t.shape
     base = torch.floor(t) if soft else torch.round(t)
     k0 = int(base.min())
+    if k0 == int(base.max()) and not (soft and bool((t > base).any())):
+        # Every pixel wholly on layer k0 (a plane on a layer, as a training pair's):
+        # what the general count below gives, without its 2 B H W scatters.
+        pixels = torch.full((B, 1), float(H * W), dtype=t.dtype, device=t.device)
+        boxes = torch.tensor([0, H, 0, W], device=t.device).expand(B, 1, 4)
+        return [k0], pixels, boxes
     idx = (base - k0).long().reshape(B, -1)
     frac = (t - base).reshape(B, -1)
     rows = torch.arange(H, device=t.device).repeat_interleave(W).expand(B, -1)
