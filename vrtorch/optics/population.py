@@ -55,7 +55,7 @@ from dataclasses import dataclass, replace
 import torch
 
 from vrtorch.errors import ArgumentError, OpticsError, check_range
-from vrtorch.optics.wavefront import Wavefront
+from vrtorch.optics.wavefront import Wavefront, rescale_pupil
 from vrtorch.optics.zernike import nm_to_ansi, num_terms
 
 __all__ = ["ZernikeStatistics", "THIBOS_2002", "random_eye", "thibos_mean_eye"]
@@ -159,8 +159,8 @@ def _at_pupil(coefficients: torch.Tensor, stats: ZernikeStatistics, pupil_mm: fl
 
 
 def _check_pupil(stats: ZernikeStatistics, pupil_mm: float) -> None:
-    # Raises Wavefront.rescale's own error (naming both pupils) before any draw.
-    Wavefront(torch.zeros(1, dtype=torch.float64), stats.pupil_mm).rescale(pupil_mm)
+    # Wavefront.rescale's own error (naming both pupils), raised before any draw.
+    rescale_pupil(stats.pupil_mm, pupil_mm)
 
 
 def thibos_mean_eye(pupil_mm: float = 6.0, *, dtype: torch.dtype = torch.float64,

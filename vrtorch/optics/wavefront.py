@@ -25,7 +25,7 @@ from vrtorch.optics.zernike import (
     zernike_sum,
 )
 
-__all__ = ["Wavefront", "Refraction", "MAX_PUPIL_MM", "focus_proximity"]
+__all__ = ["Wavefront", "Refraction", "MAX_PUPIL_MM", "focus_proximity", "rescale_pupil"]
 
 MAX_PUPIL_MM = 1000.0  # an aperture, eye or camera lens; eye configs check the human range
 MAX_COEFFICIENT_UM = 1000.0  # beyond this a coefficient is a units mistake (mm for µm?)
@@ -70,6 +70,17 @@ def focus_proximity(distance_m: float, name: str = "focus_m") -> float:
 
 def _pupil(name: str, value: float) -> float:
     return check_range(name, value, 0.0, MAX_PUPIL_MM, "mm", low_open=True)
+
+
+def rescale_pupil(measured_mm: float, pupil_mm: float) -> float:
+    """``pupil_mm`` checked as a pupil that coefficients measured over
+    ``measured_mm`` can be rescaled to (at most that: they do not extrapolate)."""
+    new = _pupil("pupil_mm", pupil_mm)
+    if new > measured_mm * (1 + 1e-12):
+        raise OpticsError(
+            f"rescale: the coefficients were measured over a {measured_mm:g} mm pupil; "
+            f"cannot extrapolate to {new:g} mm (expected pupil_mm <= {measured_mm:g})")
+    return new
 
 
 @dataclass(frozen=True, eq=False)
@@ -270,11 +281,7 @@ class Wavefront:
         twice the expansion's order exactly, and projects onto the same basis.
         A larger pupil is an error: coefficients do not extrapolate.
         """
-        new = _pupil("pupil_mm", pupil_mm)
-        if new > self.pupil_mm * (1 + 1e-12):
-            raise OpticsError(
-                f"rescale: the coefficients were measured over a {self.pupil_mm:g} mm pupil; "
-                f"cannot extrapolate to {new:g} mm (expected pupil_mm <= {self.pupil_mm:g})")
+        new = rescale_pupil(self.pupil_mm, pupil_mm)
         e = new / self.pupil_mm
         N = self.max_order
         # rho-integrand R_a R_b rho has degree <= 2N + 1: N + 1 Gauss nodes are exact.

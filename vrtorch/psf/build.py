@@ -60,8 +60,8 @@ def slice_windows(optics, proximities, pixel_arcmin: float, *, accommodation: fl
         chromatic_aberration = not isinstance(optics, ThinLens)
     chroma = _chroma(wf, lam, chromatic_aberration)
     pitch = pixel_arcmin * ARCMIN_RAD
-    defocus, _, _ = _support(wf, prox, accommodation, chroma, pixel_arcmin, method, float(lam.min()), size)
-    return _own_windows(wf, defocus, pitch, _margin(wf, method, pitch, float(lam.min())), size)[0]
+    _, _, _, extents = _support(wf, prox, accommodation, chroma, pixel_arcmin, method, float(lam.min()), size)
+    return _own_windows(extents, _margin(wf, method, pitch, float(lam.min())), size)[0]
 
 
 def _chroma(wf: Wavefront, lam: torch.Tensor, chromatic_aberration: bool) -> torch.Tensor:
@@ -80,36 +80,36 @@ def _margin(wf: Wavefront, method: str, pitch_rad: float, min_wavelength_nm: flo
 
 def _support(wf: Wavefront, prox: torch.Tensor, accommodation: float, chroma: torch.Tensor,
              pixel_arcmin: float, method: str, min_wavelength_nm: float, size):
-    """``(defocus, size, support)``: (D, L) diopters added to M for each depth
-    and wavelength (``P - A + R(lambda) - R(lambda_ref)``), the stack's width
-    (``size`` checked, or the support), and the width that holds every depth.
-    Only the extreme depths are traced: offsets are linear in defocus."""
+    """``(defocus, size, support, extents)``: (D, L) diopters added to M for
+    each depth and wavelength (``P - A + R(lambda) - R(lambda_ref)``), the
+    stack's width (``size`` checked, or the support), the width that holds
+    every depth, and (D, L) the geometric extent of each in pixels (one trace
+    of the eye gives both)."""
     pitch = pixel_arcmin * ARCMIN_RAD
     defocus = (prox - accommodation)[:, None] + chroma[None, :]
     margin = _margin(wf, method, pitch, min_wavelength_nm)
-    support = 2 * math.ceil(ray_extent_px(wf, defocus.reshape(-1), pitch * 1e3) + margin) + 1
+    extents = ray_extents_px(wf, defocus.reshape(-1), pitch * 1e3).reshape(defocus.shape)
+    support = 2 * math.ceil(float(extents.max()) + margin) + 1
     if size is None:
         if support > MAX_PSF_SIZE:
             raise _too_wide(wf, prox, accommodation, chroma, pixel_arcmin, support, method,
                             min_wavelength_nm * 1e-6)
-        return defocus, support, support
+        return defocus, support, support, extents
     if as_integer(size) is None or size < 1 or size % 2 == 0 or size > MAX_PSF_SIZE:
         raise OpticsError(f"size: expected an odd PSF width in 1..{MAX_PSF_SIZE} pixels, got {size!r} "
                           f"(the PSF needs {support})")
-    return defocus, as_integer(size), support
+    return defocus, as_integer(size), support, extents
 
 
-def _own_windows(wf: Wavefront, defocus: torch.Tensor, pitch_rad: float, margin: float,
-                 size: int | None) -> tuple[list[int], list[float]]:
+def _own_windows(extents: torch.Tensor, margin: float, size: int | None) -> tuple[list[int], list[float]]:
     """Each depth's odd window width (all ``size`` when one is given) and its
     geometric extent in pixels. Left to us, each depth gets its own window
     (its support plus the margin), so a slice's numbers do not depend on which
     depths are computed with it: a cache or a batch returns what a single call
     would."""
-    D, L = defocus.shape
-    extents = ray_extents_px(wf, defocus.reshape(-1), pitch_rad * 1e3).reshape(D, L).amax(dim=1).tolist()
+    extents = extents.amax(dim=1).tolist()  # (D, L): a depth holds all its wavelengths
     if size is not None:
-        return [size] * D, extents
+        return [size] * len(extents), extents
     return [2 * math.ceil(e + margin) + 1 for e in extents], extents
 
 
@@ -305,8 +305,8 @@ def _prepare(optics, proximities, pixel_arcmin: float, *, accommodation: float =
         chromatic_aberration = not isinstance(optics, ThinLens)
     chroma = _chroma(wf, lam, chromatic_aberration)
     given = size
-    defocus, size, support = _support(wf, prox, accommodation, chroma, pixel_arcmin, method,
-                                      float(lam.min()), size)
+    defocus, size, support, traced = _support(wf, prox, accommodation, chroma, pixel_arcmin, method,
+                                              float(lam.min()), size)
     D, L = defocus.shape
     rays = as_integer(rays)
     pitch_margin = _margin(wf, method, pitch, float(lam.min()))
@@ -321,7 +321,7 @@ def _prepare(optics, proximities, pixel_arcmin: float, *, accommodation: float =
         # Wave depths cost far more than tracing them: their own windows are known
         # before the estimate, which holds each slice at its width. The widest
         # window's sampling bounds the transform's temporaries.
-        own, extents = _own_windows(wf, defocus, pitch, pitch_margin, None if given is None else size)
+        own, extents = _own_windows(traced, pitch_margin, None if given is None else size)
         widest = wave_sampling(wf.pupil_mm, float(lam.min()), pitch, size, max(extents) * pitch, oversample)
 
     def need(depths=D, rays_=None):
@@ -339,7 +339,7 @@ def _prepare(optics, proximities, pixel_arcmin: float, *, accommodation: float =
                                D, L, size, rays, sampled if method == "rays" else widest.pupil_samples,
                                pixel_arcmin)
     if own is None:
-        own, extents = _own_windows(wf, defocus, pitch, pitch_margin, None if given is None else size)
+        own, extents = _own_windows(traced, pitch_margin, None if given is None else size)
 
     meta = {"method": method, "channels": channels, "wavelengths_nm": lam.tolist(),
             "reference_nm": wf.wavelength_nm, "pupil_mm": wf.pupil_mm,
