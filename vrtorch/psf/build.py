@@ -16,10 +16,11 @@ from vrtorch.optics.zernike import ansi_to_nm
 from vrtorch.psf.disk import disk_psfs, is_pure_defocus
 from vrtorch.psf.fourier import wave_psfs, wave_sampling
 from vrtorch.psf.memory import default_memory_limit, format_bytes, psf_stack_bytes
-from vrtorch.psf.rays import ray_extent_px, ray_extents_px, ray_psfs, ray_psfs_many
+from vrtorch.psf.rays import ray_extent_px, ray_extents_px, ray_psfs_many
 from vrtorch.psf.stack import ARCMIN_RAD, PSFStack
 
-__all__ = ["psf_stack", "psf_stacks", "as_wavefront", "slice_windows", "MAX_PSF_SIZE", "MAX_SEED", "PSFTooWideError"]
+__all__ = ["psf_stack", "psf_stacks", "as_wavefront", "slice_windows", "slice_ray_counts", "MAX_PSF_SIZE",
+           "MAX_SEED", "MIN_SLICE_RAYS", "PSFTooWideError"]
 
 MAX_PSF_SIZE = 2047  # pixels; beyond this a stack is a units mistake or needs a coarser pitch
 MAX_SEED = 2**63 - 1
@@ -119,7 +120,7 @@ def psf_stack(optics, proximities, pixel_arcmin: float, *, accommodation: float 
               pupil_mm: float | None = None, stiles_crawford: bool = False,
               sampling: str = "stratified", display: str = DEFAULT_DISPLAY,
               oversample: int | None = None, chromatic_aberration: bool | None = None,
-              memory_limit_bytes: int | None = None) -> PSFStack:
+              memory_limit_bytes: int | None = None, rays_at_px: int | None = None) -> PSFStack:
     """Depth PSFs of an eye or camera.
 
     Args:
@@ -132,6 +133,14 @@ def psf_stack(optics, proximities, pixel_arcmin: float, *, accommodation: float 
             ``"wave"`` (Fourier optics, diffraction included).
         rays: pupil samples per wavelength group for ``"rays"`` (stratified:
             rounded to a square; for several wavelengths split evenly among them).
+        rays_at_px: None gives every slice ``rays``. A width W (pixels) makes
+            ``rays`` the count of a W px slice and keeps that density over each
+            slice's own window: a slice w px wide gets the fewest of ``rays``,
+            ``rays / 2``, ``rays / 4``, ... (each a square for stratified
+            sampling) that is at least ``rays (w / W)^2``, and never fewer
+            than ``MIN_SLICE_RAYS`` (its histogram's noise per pixel, and its L1
+            error, stay those of the W px slice). A slice's count depends on its
+            own window only, so its numbers do not depend on the other slices.
         channels: ``"mono"`` (luminance) or ``"rgb"`` (display primaries x V(lambda)).
         wavelengths_nm: wavelengths to integrate; default 555 nm for mono,
             400..700 nm every 20 nm for rgb. The eye's refraction at each is
@@ -171,14 +180,57 @@ def psf_stack(optics, proximities, pixel_arcmin: float, *, accommodation: float 
                    rays=rays, channels=channels, wavelengths_nm=wavelengths_nm, size=size, seed=seed,
                    pupil_mm=pupil_mm, stiles_crawford=stiles_crawford, sampling=sampling,
                    display=display, oversample=oversample, chromatic_aberration=chromatic_aberration,
-                   memory_limit_bytes=memory_limit_bytes)
+                   memory_limit_bytes=memory_limit_bytes, rays_at_px=rays_at_px)
     if job.mode == "rays":
-        g = torch.Generator(device=job.wf.device).manual_seed(seed)
-        spectral, energy = ray_psfs(job.wf, job.defocus, job.size, job.pitch * 1e3, rays=job.per_group,
-                                    generator=g, stiles_crawford=stiles_crawford, sampling=sampling,
-                                    windows=job.own)
-        return _finish(job, spectral, energy)
+        return _finish(job, *_trace([job], seed, stiles_crawford, sampling)[0])
     return _finish(job, *_compute(job, oversample))
+
+
+def _trace(jobs: list, seed: int, stiles_crawford: bool, sampling: str) -> list[tuple]:
+    """Ray PSFs ``(spectral (D, L, size, size), window energy (D, L))`` of ray
+    jobs of one dtype and device. The slices that get the same number of rays
+    are traced together, for every eye at once (``ray_psfs_many``), from a
+    generator seeded afresh with ``seed``: a slice's numbers depend on its own
+    ray count, never on which other slices or eyes are computed with it."""
+    out: list = [None] * len(jobs)
+    for n in sorted({n for job in jobs for n in job.slice_rays}, reverse=True):
+        picks = [(e, [d for d, m in enumerate(job.slice_rays) if m == n]) for e, job in enumerate(jobs)]
+        picks = [(e, idx) for e, idx in picks if idx]
+        g = torch.Generator(device=jobs[0].wf.device).manual_seed(seed)
+        results = ray_psfs_many([jobs[e].wf for e, _ in picks], [jobs[e].defocus[idx] for e, idx in picks],
+                                [jobs[e].size for e, _ in picks], jobs[0].pitch * 1e3, rays=n, generator=g,
+                                stiles_crawford=stiles_crawford, sampling=sampling,
+                                windows=[[jobs[e].own[d] for d in idx] for e, idx in picks])
+        for (e, idx), (spectral, energy) in zip(picks, results):
+            if len(idx) == len(jobs[e].slice_rays):  # every slice at one count: as traced
+                out[e] = (spectral, energy)
+                continue
+            if out[e] is None:
+                out[e] = (spectral.new_zeros((len(jobs[e].slice_rays),) + spectral.shape[1:]),
+                          energy.new_zeros((len(jobs[e].slice_rays),) + energy.shape[1:]))
+            out[e][0][idx], out[e][1][idx] = spectral, energy
+    return out
+
+
+MIN_SLICE_RAYS = 4096  # the fewest rays (all wavelength groups together) rays_at_px gives a slice
+
+
+def slice_ray_counts(sampled: int, windows: list[int], at_px: int | None, sampling: str,
+                groups: int = 1) -> list[int]:
+    """Rays per wavelength group of each slice (see ``psf_stack``'s ``rays_at_px``):
+    ``sampled`` for all, or the fewest of the halving levels of ``sampled``
+    that keeps its density over an ``at_px`` slice (``groups`` wavelength
+    groups of them at least ``MIN_SLICE_RAYS``)."""
+    if at_px is None:
+        return [sampled] * len(windows)
+    levels = [sampled]
+    while True:
+        n = levels[-1] // 2
+        n = round(math.sqrt(n)) ** 2 if sampling == "stratified" else n
+        if n * groups < MIN_SLICE_RAYS or n >= levels[-1]:
+            break
+        levels.append(n)
+    return [min((n for n in levels if n >= sampled * (w / at_px) ** 2), default=sampled) for w in windows]
 
 
 def psf_stacks(optics, proximities, pixel_arcmin: float, **kwargs) -> list[PSFStack]:
@@ -213,14 +265,8 @@ def psf_stacks(optics, proximities, pixel_arcmin: float, **kwargs) -> list[PSFSt
             out[e] = _finish(job, *_compute(job, kwargs.get("oversample")))
     for members in groups.values():
         for chunk in _ray_chunks(members, jobs):
-            first = jobs[chunk[0]]
-            g = torch.Generator(device=first.wf.device).manual_seed(kwargs.get("seed", 0))
-            results = ray_psfs_many([jobs[e].wf for e in chunk], [jobs[e].defocus for e in chunk],
-                                    [jobs[e].size for e in chunk], first.pitch * 1e3,
-                                    rays=first.per_group, generator=g,
-                                    stiles_crawford=kwargs.get("stiles_crawford", False),
-                                    sampling=kwargs.get("sampling", "stratified"),
-                                    windows=[jobs[e].own for e in chunk])
+            results = _trace([jobs[e] for e in chunk], kwargs.get("seed", 0),
+                             kwargs.get("stiles_crawford", False), kwargs.get("sampling", "stratified"))
             for e, (spectral, energy) in zip(chunk, results):
                 out[e] = _finish(jobs[e], spectral, energy)
     return out
@@ -265,7 +311,6 @@ class _Job:
     size: int
     pitch: float  # rad
     mode: str  # "rays", "disk" or "wave"
-    per_group: int
     sampled: int
     own: list
     extents: list
@@ -273,6 +318,7 @@ class _Job:
     pixel_arcmin: float
     channels: str
     meta: dict
+    slice_rays: list  # rays per wavelength group of each slice ("rays" mode)
 
 
 def _prepare(optics, proximities, pixel_arcmin: float, *, accommodation: float = 0.0,
@@ -281,7 +327,7 @@ def _prepare(optics, proximities, pixel_arcmin: float, *, accommodation: float =
              pupil_mm: float | None = None, stiles_crawford: bool = False,
              sampling: str = "stratified", display: str = DEFAULT_DISPLAY,
              oversample: int | None = None, chromatic_aberration: bool | None = None,
-             memory_limit_bytes: int | None = None) -> _Job:
+             memory_limit_bytes: int | None = None, rays_at_px: int | None = None) -> _Job:
     """Check a psf_stack call, size its slices and its memory (refusing what
     does not fit), and say how it is computed."""
     wf = as_wavefront(optics, pupil_mm)
@@ -296,6 +342,9 @@ def _prepare(optics, proximities, pixel_arcmin: float, *, accommodation: float =
         raise OpticsError(f"method: expected 'rays' or 'wave', got {method!r}")
     if as_integer(rays) is None or rays < 1:
         raise OpticsError(f"rays: expected a positive integer, got {rays!r}")
+    if rays_at_px is not None and (as_integer(rays_at_px) is None or not 1 <= rays_at_px <= MAX_PSF_SIZE):
+        raise OpticsError(f"rays_at_px: expected None or a width in 1..{MAX_PSF_SIZE} pixels, "
+                          f"got {rays_at_px!r}")
     if as_integer(seed) is None or not 0 <= seed <= MAX_SEED:
         raise ArgumentError(f"seed: expected an integer in [0, 2^63 - 1], got {seed!r}")
     lam = torch.as_tensor(rendered_wavelengths_nm(channels, wavelengths_nm), dtype=dtype)
@@ -351,8 +400,11 @@ def _prepare(optics, proximities, pixel_arcmin: float, *, accommodation: float =
     elif method == "rays":
         meta.update(rays=sampled, sampling=sampling)
     mode = "disk" if closed_form else method
-    return _Job(wf, prox, lam, weights, defocus, size, pitch, mode, per_group if method == "rays" else 0,
-                sampled, own, extents, float(accommodation), float(pixel_arcmin), channels, meta)
+    slice_rays = slice_ray_counts(sampled, own, rays_at_px, sampling, L) if mode == "rays" else []
+    if rays_at_px is not None and mode == "rays":
+        meta.update(rays_at_px=int(rays_at_px), slice_rays=slice_rays)
+    return _Job(wf, prox, lam, weights, defocus, size, pitch, mode, sampled, own, extents,
+                float(accommodation), float(pixel_arcmin), channels, meta, slice_rays)
 
 
 def _compute(job: _Job, oversample: int | None) -> tuple[torch.Tensor, torch.Tensor]:

@@ -63,8 +63,8 @@ class PSFRequest:
         pixel_arcmin: angular pitch of the PSF grid, arcmin.
         accommodation: diopters the eye focuses on top of its refraction.
         chromatic_aberration: the eye's LCA (True for eyes, False for cameras).
-        method, channels, rays, seed, sampling, stiles_crawford, wavelengths_nm,
-        display, size, oversample: as in ``psf_stack``.
+        method, channels, rays, rays_at_px, seed, sampling, stiles_crawford,
+        wavelengths_nm, display, size, oversample: as in ``psf_stack``.
         crop_energy: crop each slice to the smallest centred square holding this
             fraction of its energy (zero outside, renormalised); None keeps the
             full window.
@@ -81,6 +81,7 @@ class PSFRequest:
     method: str = "rays"
     channels: str = "mono"
     rays: int = DEFAULT_RAYS
+    rays_at_px: int | None = None
     seed: int = 0
     sampling: str = "stratified"
     stiles_crawford: bool = False

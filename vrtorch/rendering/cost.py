@@ -12,6 +12,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from vrtorch.psf.build import slice_ray_counts
+
 __all__ = ["CostModel", "Estimate", "DEFAULT_COST", "plan_counts"]
 
 
@@ -52,9 +54,9 @@ def plan_counts(plan) -> dict[str, float]:
         counts["layering"] += area
     request = plan.psf_request
     if request is not None:
-        slices = len(request.proximities)
         if request.method == "rays":
-            counts["rays"] += request.rays * slices
+            windows = [2 * layer.radius + 1 for layer in plan.layers]  # before cropping: the windows
+            counts["rays"] += sum(slice_ray_counts(request.rays, windows, request.rays_at_px, request.sampling))
         else:
             lam = 1 if request.channels == "mono" else 16
             counts["wave"] += lam * sum((2 * layer.radius + 1) ** 3 for layer in plan.layers)

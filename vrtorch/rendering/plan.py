@@ -29,7 +29,7 @@ from vrtorch.psf.stack import ARCMIN_RAD
 from vrtorch.rendering.convolve import conv_path, fft_shape, is_delta, lowres_factor
 from vrtorch.rendering.inputs import check_inputs, check_settings, pixel_arcmin_for, proximity_map
 from vrtorch.rendering.layers import layer_census, layer_coordinate
-from vrtorch.rendering.settings import DEFAULT_MEMORY_BYTES, JUMP_BLUR_PX, MAX_LAYERS, QUALITY
+from vrtorch.rendering.settings import DEFAULT_MEMORY_BYTES, JUMP_BLUR_PX, MAX_LAYERS, QUALITY, RAYS_AT_PX
 from vrtorch.rendering.warp import WarpPlan, plan_warp
 
 __all__ = ["LayerPlan", "JobPlan", "RenderPlan", "plan_render", "psf_settings", "has_depth_jumps",
@@ -227,7 +227,8 @@ class RenderPlan:
         if self.psf_request is not None:
             r = self.psf_request
             lines.append(f"PSFs: {len(r.proximities)} slices, {r.method}, {r.channels}, "
-                         f"{r.rays} rays, crop {r.crop_energy}, key {r.key()[:12]}")
+                         f"{r.rays} rays{f' at {r.rays_at_px} px' if r.rays_at_px else ''}, "
+                         f"crop {r.crop_energy}, key {r.key()[:12]}")
         est = self.estimate()
         lines.append(f"estimate: {est}")
         return "\n".join(lines)
@@ -441,7 +442,8 @@ def psf_settings(optics, image_channels: int, *, quality: str = "default", metho
     seed = 0 if generator is None else int(torch.randint(2 ** 31 - 1, (1,), generator=generator))
     return dict(method=method or "rays",
                 channels=channels or default_channels(image_channels, chromatic_aberration=is_eye),
-                rays=QUALITY[quality].rays, seed=seed, chromatic_aberration=is_eye)
+                rays=QUALITY[quality].rays, rays_at_px=RAYS_AT_PX, seed=seed,
+                chromatic_aberration=is_eye)
 
 
 def stack_kernels(plan: RenderPlan, stack: PSFStack) -> dict[int, Tensor]:

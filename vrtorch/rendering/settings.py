@@ -3,14 +3,14 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-__all__ = ["Quality", "QUALITY", "Reference", "REFERENCE", "QUALITIES", "MAX_LAYERS", "JUMP_BLUR_PX",
+__all__ = ["Quality", "QUALITY", "RAYS_AT_PX", "Reference", "REFERENCE", "QUALITIES", "MAX_LAYERS", "JUMP_BLUR_PX",
            "DEFAULT_MEMORY_BYTES"]
 
 
 class Quality(NamedTuple):
     step_px: float  # blur-diameter step between layers, pixels
     max_layers: int  # most layers over the scene's proximity range (default spacing)
-    rays: int  # rays per PSF stack
+    rays: int  # rays of a RAYS_AT_PX wide PSF slice; narrower slices keep its density
     crop_energy: float  # PSFs are cropped to this fraction of their energy
     lowres_radius: int | None  # PSFs of radius >= 2x this go on a coarser grid
 
@@ -23,6 +23,10 @@ class Quality(NamedTuple):
 # from 10k to 4M rays on every scene (the blur averages the ray noise out), so
 # the presets spend a quarter of what they used to, enough to keep a 127 px
 # PSF itself within an L1 error of 0.02 at default ("PSF stacks", part 2).
+# Rays where they reduce error: a slice narrower than RAYS_AT_PX gets the same
+# rays per pixel of its window (psf_stack's rays_at_px), so its histogram noise
+# and L1 error stay those of the wide slice, at a fraction of the rays.
+RAYS_AT_PX = 127
 QUALITY = {"draft": Quality(4.0, 8, 62_500, 0.995, 16),
            "default": Quality(2.0, 16, 250_000, 0.999, 48),
            "high": Quality(1.0, 32, 1_000_000, 0.9999, None)}
