@@ -47,7 +47,7 @@ from benchlib import Report, cpu_name  # noqa: E402
 
 import vrtorch  # noqa: E402
 from vrtorch import AberrationDataset, EyeSampler, psf_stack, psf_stacks, render  # noqa: E402
-from vrtorch.rendering.settings import QUALITY  # noqa: E402
+from vrtorch.rendering.settings import QUALITY, RAYS_AT_PX  # noqa: E402
 from vrtorch.scenes import get_scene  # noqa: E402
 
 CORES = os.cpu_count() or 1
@@ -82,16 +82,19 @@ def section_psfs(rep: Report, quick: bool, repeat: int) -> None:
     rep.say()
     E = 4 if quick else 16
     rays = QUALITY[QUALITY_NAME].rays
+    kw = dict(rays=rays, rays_at_px=RAYS_AT_PX)  # the preset's rays, as a render asks
     eyes = [EyeSampler(seed=1)(k) for k in range(E)]
     rows, data = [], []
     for channels in ("mono", "rgb"):
         wfs = [s.wavefront for s in eyes]
         prox = [[s.proximity] for s in eyes]
-        single = best(lambda: [psf_stack(w, p, PIXEL_ARCMIN, rays=rays, channels=channels)
+        single = best(lambda: [psf_stack(w, p, PIXEL_ARCMIN, channels=channels, **kw)
                                for w, p in zip(wfs, prox)], repeat)
-        many = best(lambda: psf_stacks(wfs, prox, PIXEL_ARCMIN, rays=rays, channels=channels), repeat)
-        rows.append([channels, E, f"{rays:,}", f"{1e3 * single / E:.1f}", f"{1e3 * many / E:.1f}",
-                     f"{single / many:.2f}x"])
+        many = best(lambda: psf_stacks(wfs, prox, PIXEL_ARCMIN, channels=channels, **kw), repeat)
+        traced = [st.meta["slice_rays"][0] * len(st.meta["wavelengths_nm"])
+                  for st in psf_stacks(wfs, prox, PIXEL_ARCMIN, channels=channels, **kw)]
+        rows.append([channels, E, f"{rays:,} at {RAYS_AT_PX} px; median {statistics.median(traced):,.0f}",
+                     f"{1e3 * single / E:.1f}", f"{1e3 * many / E:.1f}", f"{single / many:.2f}x"])
         data.append(dict(channels=channels, eyes=E, rays=rays, single_s=single, batched_s=many))
     rep.table(["channels", "eyes", "rays", "ms/eye, one call each", "ms/eye, one call", "speed-up"], rows)
     rep.say()
@@ -160,7 +163,8 @@ def section_pairs(rep: Report, quick: bool, repeat: int, pairs: int, batch: int)
     rep.table(["configuration", "pairs/s", "ms/pair", "vs deepinv"], rows)
     rep.say()
     notes = [f"vrtorch at {PIXEL_ARCMIN:g} arcmin/px, quality {QUALITY_NAME} "
-             f"({QUALITY[QUALITY_NAME].rays:,} rays per PSF), pupils 3-6 mm, planes at 0-3 D: "
+             f"({QUALITY[QUALITY_NAME].rays:,} rays for a {RAYS_AT_PX} px PSF, narrower ones the same "
+             f"density), pupils 3-6 mm, planes at 0-3 D: "
              f"PSF widths median {statistics.median(psf_px):.0f} px (range {min(psf_px)}-{max(psf_px)}); "
              f"deepinv 31 x 31. Depth-aware: {min(layers)}-{max(layers)} layers per image."]
     if why:

@@ -61,7 +61,7 @@ class ConvJob:
     jobs sharing it share its transform; results land in ``out``."""
 
     data: Tensor  # (ch, h, w)
-    kernel: Tensor  # (ch or 1, k, k)
+    kernel: Tensor  # (kc, k, k), ch a multiple of kc: data channel c takes kernel channel c mod kc
     kernel_id: object
     path: str = ""  # set by convolve_jobs: "fft", "fft/2", "fft/4", ..., "direct" or "copy"
     seconds: float = 0.0
@@ -107,7 +107,7 @@ def _direct(job: ConvJob) -> Tensor:
     ch = job.data.shape[0]
     k = job.kernel.shape[-1]
     # conv2d correlates; flipping the kernel makes it a convolution.
-    weight = job.kernel.flip(-1, -2).expand(ch, k, k)[:, None]
+    weight = _tiled(job.kernel.flip(-1, -2), ch)[:, None]
     return F.conv2d(job.data[None], weight, padding=k // 2, groups=ch)[0]
 
 
@@ -173,6 +173,13 @@ def convolve_jobs(jobs: list[ConvJob], *, memory_bytes: int = 1 << 30,
     return jobs
 
 
+def _tiled(t: Tensor, ch: int) -> Tensor:
+    """(kc, ...) per-channel kernels (or spectra) repeated to ``ch`` channels."""
+    if t.shape[0] == ch:
+        return t
+    return t.expand(ch, *t.shape[1:]) if t.shape[0] == 1 else t.repeat(ch // t.shape[0], *[1] * (t.ndim - 1))
+
+
 def _kernel_spectrum(kernel: Tensor, n1: int, n2: int) -> Tensor:
     """rfft2 of the kernel placed with its centre at index (0, 0) (circular shift)."""
     k = kernel.shape[-1]
@@ -196,7 +203,7 @@ def _fft_chunk(chunk: list[ConvJob], n1: int, n2: int, spectra: dict) -> None:
         batch[row:row + ch, :h, :w] = job.data
         if job.kernel_id not in spectra:
             spectra[job.kernel_id] = _kernel_spectrum(job.kernel, n1, n2)
-        kernels.append(spectra[job.kernel_id].expand(ch, -1, -1))
+        kernels.append(_tiled(spectra[job.kernel_id], ch))
         row += ch
     out = torch.fft.irfft2(torch.fft.rfft2(batch) * torch.cat(kernels), s=(n1, n2))
     elapsed = time.perf_counter() - t0

@@ -86,8 +86,8 @@ def execute_checked(plan: RenderPlan, image: Tensor, depth_m: Tensor, psfs) -> R
         """Queue the convolution of one layer's share of (premultiplied colour, coverage)."""
         y0, y1, x0, x1 = bounding_box(cover > 0, radius[k])
         data = torch.cat([premult, cover.expand(pc, -1, -1)])[:, y0:y1, x0:x1]
-        kernel = kernels[k] if pc == 1 else torch.cat([kernels[k], kernels[k]])
-        jobs.append(ConvJob(data, kernel, kernel_id=k))
+        # The kernel's channels serve colour and coverage alike (ConvJob tiles them).
+        jobs.append(ConvJob(data, kernels[k], kernel_id=k))
         where.append((b, s, k, (origin[0] + y0, origin[0] + y1, origin[1] + x0, origin[1] + x1)))
 
     whole: list[ConvJob] = []  # jobs of images on one layer: colour only
@@ -99,7 +99,7 @@ def execute_checked(plan: RenderPlan, image: Tensor, depth_m: Tensor, psfs) -> R
             # the colour needs a convolution.
             hide_zones.append(None)
             k = present[0]
-            jobs.append(ConvJob(padded[b], kernels[k], kernel_id=(k, "colour")))
+            jobs.append(ConvJob(padded[b], kernels[k], kernel_id=k))
             whole.append(jobs[-1])
             where.append((b, k, k, (0, padded.shape[-2], 0, padded.shape[-1])))
             continue
