@@ -296,14 +296,14 @@ class AberrationDataset(Dataset):
         result = render(sharp, depth, [s.optics for s in samples], fov_deg=self.fov_deg,
                         accommodation=[s.accommodation for s in samples], psf_cache=self.cache,
                         **self.render_kw)
-        out = []
-        for b, (index, sample) in enumerate(zip(indices, samples)):
-            median = float((1 / depth[b].double()).median())  # proximity, D (1 / inf = 0)
-            item = self._item(index, sample, prepared[b][1], result.image[b], prepared[b][2], median)
-            if self.return_psf:  # the render's PSF settings, at the median itself (not its layers)
-                request = result.report[b].plan.psf_request.with_proximities([median])
-                item["psf"] = _fit(self.cache.get(request).psf[0], self.psf_size)
-            out.append(item)
+        medians = [float((1 / d.double()).median()) for d in depth]  # proximity, D (1 / inf = 0)
+        out = [self._item(index, sample, prepared[b][1], result.image[b], prepared[b][2], medians[b])
+               for b, (index, sample) in enumerate(zip(indices, samples))]
+        if self.return_psf:  # the render's PSF settings, at the median itself (not its layers)
+            requests = [report.plan.psf_request.with_proximities([m])
+                        for report, m in zip(result.report, medians)]
+            for item, stack in zip(out, self.cache.get_many(requests)):
+                item["psf"] = _fit(stack.psf[0], self.psf_size)
         return out
 
 
