@@ -26,7 +26,8 @@ Errors in linear light (``vrtorch.bench.metrics``): PSNR (peak: the truth's
 maximum) and maximum error over all pixels, near depth edges, and on the
 determined pixels (truth independent of hidden content). Times: best of
 ``--repeat`` rounds after one round whose images are scored; every round runs
-every setting of every scene, so all of them see the same machine load.
+every setting of every scene, in a new order each round, so all of them see
+the same machine load and none always follows the heaviest.
 
     .venv/bin/python scripts/bench_time_vs_error.py            # a few minutes
     .venv/bin/python scripts/bench_time_vs_error.py --quick    # seconds (tests)
@@ -40,6 +41,7 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import random
 import sys
 import time
 from dataclasses import dataclass, replace
@@ -286,7 +288,11 @@ def main(argv=None) -> int:
     for i in range(repeat):
         print(f"[{time.perf_counter() - t_start:.0f} s] timed round {i + 1} of {repeat}", file=sys.stderr, flush=True)
         for run in runs:
-            for name, fn in run["fns"].items():
+            # A new order each round: whatever runs right after the heavy baselines
+            # (1M-ray PSFs) runs slower, and in a fixed order that was always the presets.
+            order = list(run["fns"].items())
+            random.Random(i).shuffle(order)
+            for name, fn in order:
                 t0 = time.perf_counter()
                 psf = fn()[1]
                 dt = time.perf_counter() - t0

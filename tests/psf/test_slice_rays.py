@@ -56,7 +56,7 @@ def test_a_slice_is_the_same_alone_in_a_stack_and_in_a_batch():
     assert torch.equal(both[1].psf, psf_stack(coma_eye(4.0), prox, 1.0, **kw).psf)
 
 
-@pytest.mark.parametrize("rays", [62_500, 250_000])
+@pytest.mark.parametrize("rays", [100_000, 250_000])
 def test_every_width_gets_about_the_error_of_the_reference_width(rays):
     """L1 error of the ray histogram against its exact limit (the closed-form
     disk) at the count each width gets: at most 2x the 127 px slice's error

@@ -53,7 +53,7 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
         channels: ``"mono"`` or ``"rgb"`` PSFs; default ``"rgb"`` (the eye's
             chromatic aberration) for a 3-channel image seen by an eye, else mono.
         quality: ``"draft"``, ``"default"`` or ``"high"``: layer spacing, rays
-            (62.5k, 250k, 1M for a 127 px PSF slice; a narrower slice keeps
+            (25k, 100k, 400k for a 127 px PSF slice; a narrower slice keeps
             that density over its own window, ``RAYS_AT_PX``), PSF crop
             energy, and how wide a PSF must be to be applied on a coarser grid
             (radius >= 32 px draft, >= 96 px default, never high); see ``QUALITY``. ``"reference"``: no layers or PSFs; the image is

@@ -21,15 +21,16 @@ class Quality(NamedTuple):
 # Rays: the time-error front (docs/benchmarks.md, "Quality presets",
 # scripts/bench_time_vs_error.py) found the image error the same to 0.1 dB
 # from 10k to 4M rays on every scene (the blur averages the ray noise out), so
-# the presets spend a quarter of what they used to, enough to keep a 127 px
-# PSF itself within an L1 error of 0.02 at default ("PSF stacks", part 2).
+# the presets spend what keeps the PSF itself accurate: at default a 127 px
+# slice within an L1 error of about 0.015 of its limit ("PSF stacks", part 2),
+# high about 0.004, draft about 0.06.
 # Rays where they reduce error: a slice narrower than RAYS_AT_PX gets the same
 # rays per pixel of its window (psf_stack's rays_at_px), so its histogram noise
 # and L1 error stay those of the wide slice, at a fraction of the rays.
 RAYS_AT_PX = 127
-QUALITY = {"draft": Quality(4.0, 8, 62_500, 0.995, 16),
-           "default": Quality(2.0, 16, 250_000, 0.999, 48),
-           "high": Quality(1.0, 32, 1_000_000, 0.9999, None)}
+QUALITY = {"draft": Quality(4.0, 8, 25_000, 0.995, 16),
+           "default": Quality(2.0, 16, 100_000, 0.999, 48),
+           "high": Quality(1.0, 32, 400_000, 0.9999, None)}
 
 
 class Reference(NamedTuple):
