@@ -1,0 +1,170 @@
+"""Batched convolution (vrtorch.rendering.convolve) against closed forms: a true
+convolution (not a correlation) on every path, energy kept, FFT sizes that are
+the smallest 7-smooth numbers, kernels shrunk with their sums and centres kept."""
+import itertools
+
+import pytest
+import torch
+from scipy.signal import convolve2d
+
+from vrtorch.rendering import convolve
+from vrtorch.rendering.convolve import (ConvJob, conv_path, convolve_jobs, fast_size, fft_shape,
+                                        is_delta, lowres_factor, shrink_kernel)
+
+
+def smooth_numbers(limit):
+    """Every 2^a 3^b 5^c 7^d up to ``limit``, ascending."""
+    out = set()
+    for a, b, c, d in itertools.product(range(11), range(7), range(5), range(4)):
+        v = 2 ** a * 3 ** b * 5 ** c * 7 ** d
+        if v <= limit:
+            out.add(v)
+    return sorted(out)
+
+
+def test_fast_size_is_the_smallest_7_smooth_size_at_least_n():
+    smooth = smooth_numbers(1000)
+    for n in range(0, 900):
+        assert fast_size(n) == next(m for m in smooth if m >= max(1, n)), n
+    assert fast_size(11) == 12 and fast_size(13) == 14 and fast_size(97) == 98
+
+
+def test_fft_shape_leaves_room_for_the_spread_of_the_kernel():
+    assert fft_shape(40, 50, 7) == (fast_size(47), fast_size(57)) == (48, 60)
+    # On a grid 4 times coarser: ceil(h / 4) + ceil(r / 4) + 1 (the shrunk kernel's radius).
+    assert fft_shape(41, 50, 9, 4) == (fast_size(11 + 4), fast_size(13 + 4)) == (15, 18)
+    assert fft_shape(41, 50, 9, 1) == (50, 60)
+
+
+@pytest.mark.parametrize("radius,lowres,factor", [(10, None, 1), (95, 48, 1), (96, 48, 2),
+                                                  (191, 48, 2), (192, 48, 4), (40, 16, 2),
+                                                  (64, 16, 4), (63, 16, 2), (200, 16, 8)])
+def test_lowres_factor_keeps_the_coarse_radius_at_least_lowres_radius(radius, lowres, factor):
+    assert lowres_factor(radius, lowres) == factor
+
+
+def test_conv_path_copies_deltas_goes_direct_up_to_7px_then_fft():
+    assert conv_path(31, True, None) == "copy"
+    assert conv_path(7, False, 48) == "direct"
+    assert conv_path(9, False, 48) == "fft"
+    assert conv_path(2 * 96 + 1, False, 48) == "fft/2"
+    assert conv_path(2 * 192 + 1, False, 48) == "fft/4"
+    assert conv_path(2 * 192 + 1, False, None) == "fft"
+
+
+def test_is_delta_allows_1e_7_of_the_energy_off_centre():
+    k = torch.zeros(2, 5, 5, dtype=torch.float64)
+    k[:, 2, 2] = 1.0
+    assert is_delta(k)
+    k[1, 2, 2] = 1 - 0.5e-7
+    k[1, 0, 0] = 0.5e-7
+    assert is_delta(k)
+    k[1, 0, 0] = 0.0
+    k[1, 2, 2] = 1 - 1e-7  # exactly at the tolerance
+    assert is_delta(k)
+    k[1, 2, 2] = 1 - 2e-7  # one channel short of the tolerance is enough
+    assert not is_delta(k)
+    off = torch.zeros(1, 5, 5, dtype=torch.float64)
+    off[0, 2, 3] = 1.0
+    assert not is_delta(off)
+
+
+def test_shrunk_kernel_keeps_its_sum_and_its_centre():
+    g = torch.Generator().manual_seed(0)
+    kernel = torch.rand(2, 17, 17, generator=g, dtype=torch.float64)
+    for f in (2, 4):
+        small = shrink_kernel(kernel, f)
+        r_low = -(-8 // f) + 1
+        assert small.shape == (2, 2 * r_low + 1, 2 * r_low + 1)
+        torch.testing.assert_close(small.sum((-2, -1)), kernel.sum((-2, -1)), rtol=1e-12, atol=0)
+    # A delta at the centre stays there; one 4 px right and 2 px down of it, shrunk by 2,
+    # lands 2 px right and 1 px down; one 1 px right splits half and half.
+    for dy, dx, expect in ((0, 0, {(0, 0): 1.0}), (2, 4, {(1, 2): 1.0}),
+                           (0, 1, {(0, 0): 0.5, (0, 1): 0.5})):
+        delta = torch.zeros(1, 9, 9, dtype=torch.float64)
+        delta[0, 4 + dy, 4 + dx] = 1.0
+        small = shrink_kernel(delta, 2)[0]
+        c = small.shape[-1] // 2
+        want = torch.zeros_like(small)
+        for (oy, ox), v in expect.items():
+            want[c + oy, c + ox] = v
+        torch.testing.assert_close(small, want, rtol=0, atol=1e-15)
+
+
+def asymmetric_kernel(k, ch=1):
+    g = torch.Generator().manual_seed(k)
+    kernel = torch.rand(ch, k, k, generator=g, dtype=torch.float64)
+    kernel[:, 0, :] *= 3  # heavier on top: a correlation would put it below
+    return kernel / kernel.sum((-2, -1), keepdim=True)
+
+
+@pytest.mark.parametrize("k", [5, 15])  # direct and FFT
+def test_every_path_is_the_true_convolution_over_the_window(k):
+    g = torch.Generator().manual_seed(1)
+    data = torch.rand(2, 20, 26, generator=g, dtype=torch.float64)
+    kernel = asymmetric_kernel(k)
+    (job,) = convolve_jobs([ConvJob(data, kernel, kernel_id="a")])
+    assert job.path == ("direct" if k <= 7 else "fft")
+    for c in range(2):
+        want = convolve2d(data[c].numpy(), kernel[0].numpy(), mode="same")
+        torch.testing.assert_close(job.out[c], torch.from_numpy(want), rtol=0, atol=1e-12)
+
+
+def test_a_point_keeps_its_energy_and_lands_where_the_kernel_puts_it():
+    data = torch.zeros(1, 40, 40, dtype=torch.float64)
+    data[0, 20, 18] = 2.0
+    kernel = asymmetric_kernel(11)
+    (job,) = convolve_jobs([ConvJob(data, kernel, kernel_id=0)])
+    assert float(job.out.sum()) == pytest.approx(2.0, rel=1e-12)
+    torch.testing.assert_close(job.out[0, 15:26, 13:24], 2 * kernel[0], rtol=0, atol=1e-12)
+
+
+def test_delta_kernels_are_copies_and_shared_kernels_one_spectrum():
+    g = torch.Generator().manual_seed(2)
+    data = torch.rand(3, 12, 14, generator=g, dtype=torch.float64)
+    delta = torch.zeros(1, 9, 9, dtype=torch.float64)
+    delta[0, 4, 4] = 1.0
+    kernel = asymmetric_kernel(9)
+    jobs = convolve_jobs([ConvJob(data, delta, 0), ConvJob(data, kernel, 1),
+                          ConvJob(data[:1], kernel, 1), ConvJob(data * 2, kernel, 1)])
+    assert [j.path for j in jobs] == ["copy", "fft", "fft", "fft"]
+    assert torch.equal(jobs[0].out, data) and jobs[0].out.data_ptr() != data.data_ptr()
+    torch.testing.assert_close(jobs[2].out, jobs[1].out[:1], rtol=0, atol=1e-13)
+    torch.testing.assert_close(jobs[3].out, 2 * jobs[1].out, rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("channels_per_chunk,chunks", [(None, 1), (4, 1), (3, 2), (1, 2)])
+def test_ffts_are_chunked_by_the_memory_budget_without_changing_pixels(monkeypatch, channels_per_chunk,
+                                                                       chunks):
+    g = torch.Generator().manual_seed(3)
+    kernel = asymmetric_kernel(9)
+    small = torch.rand(1, 10, 10, generator=g, dtype=torch.float64)
+    big = torch.rand(3, 10, 10, generator=g, dtype=torch.float64)
+    whole = convolve_jobs([ConvJob(small, kernel, 0), ConvJob(big, kernel, 0)])
+    assert whole[1].seconds == pytest.approx(3 * whole[0].seconds, rel=1e-9)  # one chunk: by area
+    calls = []
+    chunk = convolve._fft_chunk
+    monkeypatch.setattr(convolve, "_fft_chunk", lambda jobs, *a: calls.append(len(jobs)) or chunk(jobs, *a))
+    # A 14 x 14 FFT: each channel's input, product and output spectra are 3 x 14 x 8 complex128.
+    budget = {} if channels_per_chunk is None else dict(memory_bytes=channels_per_chunk * 3 * 14 * 8 * 16)
+    split = convolve_jobs([ConvJob(small, kernel, 0), ConvJob(big, kernel, 0)], **budget)
+    assert len(calls) == chunks and sum(calls) == 2
+    for a, b in zip(whole, split):
+        torch.testing.assert_close(a.out, b.out, rtol=0, atol=1e-14)
+        assert b.path == "fft"
+
+
+def test_coarse_grid_path_is_a_low_pass_of_the_full_resolution_convolution():
+    g = torch.Generator().manual_seed(4)
+    data = torch.rand(1, 30, 34, generator=g, dtype=torch.float64)
+    r = 20
+    kernel = torch.ones(1, 2 * r + 1, 2 * r + 1, dtype=torch.float64) / (2 * r + 1) ** 2
+    (job,) = convolve_jobs([ConvJob(data, kernel, 0)], lowres_radius=10)
+    assert job.path == "fft/2" and job.out.shape == data.shape
+    full = torch.from_numpy(convolve2d(data[0].numpy(), kernel[0].numpy(), mode="same"))
+    assert float((job.out[0] - full).abs().max()) < 0.01
+    assert float(job.out.sum()) == pytest.approx(float(full.sum()), rel=2e-3)
+    # Far from the window's edges a flat image stays flat.
+    flat = torch.full((1, 64, 64), 0.7, dtype=torch.float64)
+    (job,) = convolve_jobs([ConvJob(flat, kernel, 0)], lowres_radius=10)
+    torch.testing.assert_close(job.out[0, 28:36, 28:36], flat[0, 28:36, 28:36], rtol=1e-12, atol=0)

@@ -1,0 +1,186 @@
+"""Layer assignment and occlusion fill (vrtorch.rendering.layers) against hand
+values: soft weights that sum to one, a census that agrees with the weights, a
+dilation that is the square dilation, a fill that extends flat colour flatly."""
+import pytest
+import torch
+import torch.nn.functional as F
+
+from vrtorch.rendering.layers import (_dilate, _smooth, bounding_box, layer_census, layer_coordinate,
+                                      layer_weight, occlusion_fill, occlusion_zone, slab_coordinate)
+
+
+def coordinates(B=2, H=9, W=11, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    t = torch.rand(B, 1, H, W, generator=g, dtype=torch.float64) * 5 - 1.5
+    t[0, 0, 2, 3] = 2.0  # exactly on a layer
+    t[1, 0, :, :] += 1.25  # the second image spans other layers
+    return t
+
+
+def test_layer_coordinate_counts_spacings_from_the_anchor():
+    prox = torch.tensor([0.5, 1.0, 2.25], dtype=torch.float64)
+    torch.testing.assert_close(layer_coordinate(prox, 0.5, 0.25), torch.tensor([0.0, 2.0, 7.0],
+                                                                               dtype=torch.float64))
+
+
+@pytest.mark.parametrize("soft", [True, False])
+def test_layer_weights_sum_to_one_at_every_pixel(soft):
+    t = coordinates()
+    total = sum(layer_weight(t, k, soft) for k in range(-3, 8))
+    torch.testing.assert_close(total, torch.ones_like(t), rtol=0, atol=1e-15)
+
+
+def test_soft_weights_are_linear_between_the_two_nearest_layers():
+    t = torch.tensor([2.25, 2.0, -0.5, 3.75], dtype=torch.float64)
+    torch.testing.assert_close(layer_weight(t, 2, True), torch.tensor([0.75, 1.0, 0.0, 0.0],
+                                                                      dtype=torch.float64))
+    torch.testing.assert_close(layer_weight(t, 3, True), torch.tensor([0.25, 0.0, 0.0, 0.25],
+                                                                      dtype=torch.float64))
+    torch.testing.assert_close(layer_weight(t, -1, True), torch.tensor([0.0, 0.0, 0.5, 0.0],
+                                                                       dtype=torch.float64))
+    assert layer_weight(t, 2, False).tolist() == [1.0, 1.0, 0.0, 0.0]
+    assert layer_weight(t, 4, False).tolist() == [0.0, 0.0, 0.0, 1.0]
+
+
+def test_slab_is_the_floor_and_its_fraction_the_upper_twins_weight():
+    t = torch.tensor([2.25, 2.0, -0.5, 3.75], dtype=torch.float64)
+    slab, frac = slab_coordinate(t, True)
+    assert slab.tolist() == [2.0, 2.0, -1.0, 3.0] and frac.tolist() == [0.25, 0.0, 0.5, 0.75]
+    slab, frac = slab_coordinate(t, False)
+    assert slab.tolist() == [2.0, 2.0, -0.0, 4.0] and frac.tolist() == [0.0] * 4
+
+
+@pytest.mark.parametrize("soft", [True, False])
+def test_census_agrees_with_the_weights(soft):
+    t = coordinates()
+    B, _, H, W = t.shape
+    ks, pixels, boxes = layer_census(t, soft)
+    every = [k for k in range(-4, 9) if bool((layer_weight(t, k, soft) > 0).any())]
+    assert ks == every
+    for i, k in enumerate(ks):
+        w = layer_weight(t, k, soft)
+        torch.testing.assert_close(pixels[:, i], w.sum((1, 2, 3)), rtol=1e-12, atol=0)
+        for b in range(B):
+            box = bounding_box(w[b, 0] > 0, 0)
+            assert tuple(boxes[b, i].tolist()) == (box if box else (-1, -1, -1, -1)), (k, b)
+    assert (boxes == -1).any()  # some layer is in one image only
+
+
+def test_bounding_box_grows_by_the_margin_and_stays_in_the_mask():
+    mask = torch.zeros(10, 12, dtype=torch.bool)
+    assert bounding_box(mask, 3) is None
+    mask[4, 5] = mask[6, 8] = True
+    assert bounding_box(mask, 0) == (4, 7, 5, 9)
+    assert bounding_box(mask, 2) == (2, 9, 3, 11)
+    assert bounding_box(mask, 5) == (0, 10, 0, 12)
+
+
+def square_dilation(mask, r):
+    return F.max_pool2d(mask[None, None], 2 * r + 1, stride=1, padding=r)[0, 0]
+
+
+@pytest.mark.parametrize("radius", [0, 1, 3, 7])
+def test_narrow_dilation_is_the_square_dilation(radius):
+    mask = torch.zeros(20, 23, dtype=torch.float64)
+    mask[5, 6] = mask[12, 18] = mask[19, 0] = 1.0
+    assert torch.equal(_dilate(mask, radius), square_dilation(mask, radius))
+
+
+@pytest.mark.parametrize("radius", [16, 40])
+def test_wide_dilation_covers_the_radius_and_less_than_two_coarse_pixels_more(radius):
+    mask = torch.zeros(97, 101, dtype=torch.float64)
+    mask[40, 41] = mask[43, 70] = 1.0
+    f = radius // 8
+    out = _dilate(mask, radius)
+    assert out.shape == mask.shape
+    assert bool((out >= square_dilation(mask, radius)).all())
+    assert bool((out <= square_dilation(mask, radius + 2 * f - 1)).all())
+
+
+def test_smoothing_keeps_flat_colour_flat_and_blurs_a_step():
+    flat = torch.full((2, 40, 50), 0.3, dtype=torch.float64)
+    torch.testing.assert_close(_smooth(flat, 12), flat, rtol=1e-12, atol=0)
+    step = torch.zeros(1, 40, 50, dtype=torch.float64)
+    step[:, :, 25:] = 1.0
+    out = _smooth(step, 4)[0]
+    assert float(out[:, 0].max()) < 1e-3 and float(out[:, -1].min()) > 1 - 1e-3
+    assert 0.2 < float(out[20, 24]) < 0.8 and bool((out[:, 1:] >= out[:, :-1] - 1e-12).all())
+
+
+def step_coordinates(H=40, W=60, edge=30):
+    t = torch.zeros(H, W, dtype=torch.float64)
+    t[:, edge:] = 3.0
+    return t
+
+
+def test_no_jump_no_occlusion_zone():
+    t = torch.linspace(0, 2, 50, dtype=torch.float64).expand(30, 50).clone()  # 0.04 per pixel
+    fill, hide = occlusion_zone(t, 0.5, 4)
+    assert not fill.any() and not hide.any()
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_occlusion_zone_is_one_at_the_jump_and_falls_to_zero_away_from_it(axis):
+    t = step_coordinates()
+    t = t if axis == 1 else t.T.contiguous()
+    r = 3
+    fill, hide = occlusion_zone(t, 0.5, r)
+    dist = (torch.arange(60, dtype=torch.float64) - 29.5).abs()  # from the jump, along the axis
+    dist = dist.expand(40, 60) if axis == 1 else dist[:, None].expand(60, 40)
+    assert bool((fill[dist <= r] > 0.97).all())  # within the radius: full fill
+    assert not fill[dist > 6 * r].any() and not hide[dist > 12 * r].any()
+    assert bool((hide[fill > 0] == 1).all()) and bool((hide >= fill).all())
+    assert bool((hide[dist <= 4 * r] > 0.5).all()) and 0 <= float(fill.min()) <= float(fill.max()) <= 1
+
+
+def test_jumps_below_the_threshold_are_not_edges():
+    t = step_coordinates()
+    assert not occlusion_zone(t, 3.0, 3)[0].any()  # a jump of 3.0 is not more than 3.0
+    assert occlusion_zone(t, 2.99, 3)[0].any()
+
+
+def test_occlusion_fill_extends_flat_colour_flatly_behind_nearer_layers():
+    H, W = 30, 40
+    colour = torch.empty(3, H, W, dtype=torch.float64)
+    colour[:] = torch.tensor([0.2, 0.5, 0.9], dtype=torch.float64)[:, None, None]
+    weight = torch.zeros(H, W, dtype=torch.float64)
+    weight[:, :20] = 0.75
+    hidden = torch.zeros(H, W, dtype=torch.float64)
+    hidden[:, 20:] = 1.0
+    hidden[:, 10:20] = 0.25  # nearer content over part of the layer's own pixels
+    r = 6
+    premult, cover = occlusion_fill(colour, weight, hidden, r)
+    band = torch.zeros(H, W, dtype=torch.float64)
+    band[:, :20 + r] = 1.0
+    band = band * hidden
+    torch.testing.assert_close(cover, weight + band, rtol=0, atol=1e-15)
+    seen = cover > 0
+    torch.testing.assert_close((premult / cover.clamp_min(1e-300))[:, seen],
+                               colour[:, seen], rtol=1e-12, atol=0)
+    assert not cover[:, 20 + r:].any()
+
+
+def test_occlusion_fill_takes_the_nearest_colour_behind_an_edge():
+    H, W = 32, 64
+    colour = torch.zeros(1, H, W, dtype=torch.float64)
+    colour[:, :, :16] = 1.0  # the layer is 1 far from the occluder, 0 next to it
+    weight = torch.zeros(H, W, dtype=torch.float64)
+    weight[:, :32] = 1.0
+    hidden = 1 - weight
+    premult, cover = occlusion_fill(colour, weight, hidden, 8)
+    fill = premult / cover.clamp_min(1e-300)
+    # Just behind the edge, the visible colour nearest to it (0), not the layer's mean
+    # (0.5), which stands in at the far end of the band, beyond every average's reach.
+    assert float(fill[:, :, 32:35].abs().max()) < 0.1
+    torch.testing.assert_close(fill[:, :, 39], torch.full((1, H), 0.5, dtype=torch.float64), rtol=1e-3, atol=0)
+    torch.testing.assert_close(cover[:, 32:40], torch.ones(H, 8, dtype=torch.float64))
+    assert not cover[:, 40:].any()
+
+
+def test_occlusion_fill_with_nothing_hidden_is_the_layer_itself():
+    g = torch.Generator().manual_seed(5)
+    colour = torch.rand(3, 12, 14, generator=g, dtype=torch.float64)
+    weight = torch.rand(12, 14, generator=g, dtype=torch.float64)
+    premult, cover = occlusion_fill(colour, weight, torch.zeros(12, 14, dtype=torch.float64), 5)
+    torch.testing.assert_close(premult, weight * colour, rtol=0, atol=0)
+    assert cover is weight
