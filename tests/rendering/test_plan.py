@@ -1,4 +1,6 @@
 """RenderPlan: every decision the renderer makes, visible before it runs."""
+from types import SimpleNamespace
+
 import pytest
 import torch
 
@@ -6,6 +8,7 @@ from vrtorch import (ArgumentError, PSFCache, ThinLens, Wavefront, execute, plan
                      render)
 from vrtorch.rendering import plan_psfs
 from vrtorch.rendering.inputs import pixel_arcmin_for
+from vrtorch.rendering.plan import LayerPlan, RenderPlan
 
 FOV = 10.0
 EYE = Wavefront.from_zernike({(2, 0): 0.3, (3, 1): 0.1}, pupil_mm=4.0)
@@ -125,3 +128,55 @@ def test_cache_is_used_across_renders():
     render(img, depth, EYE, fov_deg=FOV, quality="draft", psf_cache=cache)
     again = render(img, depth, EYE, fov_deg=FOV, quality="draft", psf_cache=cache).report
     assert again.psf_cached and "cached" in str(again)
+
+
+def hand_plan(**kw):
+    """A plan written out by hand: two calm images, layers 0 (copy), 2 (direct), 3 (FFT)."""
+    layers = (LayerPlan(0, 0.0, 100.4, (0,), ((0, 10, 0, 20),), 0, "copy"),
+              LayerPlan(2, 0.5, 1500.0, (0, 1), ((5, 20, 10, 30), (0, 40, 0, 50)), 2, "direct"),
+              LayerPlan(3, 0.75, 499.6, (0, 1), ((0, 5, 0, 5), (10, 20, 10, 20)), 5, "fft"))
+    request = SimpleNamespace(proximities=[0.0, 0.5, 0.75], method="rays", channels="rgb", rays=62_500,
+                              crop_energy=0.995, key=lambda: "0123456789abcdef")
+    fields = dict(shape=(2, 3, 40, 50), dtype="float32", device="cpu", pixel_arcmin=9.375, spacing=0.25,
+                  anchor=0.0, accommodation=0.5, quality="draft", assignment="soft", crop_energy=0.995,
+                  lowres_radius=16, memory_bytes=1 << 30, pupil_mm=4.0, psf_channels=1, jump_layers=0.8,
+                  occlusion=(False, False), layers=layers, empty=(1,), psf_request=request)
+    return RenderPlan(**{**fields, **kw})
+
+
+def test_plan_prints_its_layers_convolutions_and_skipped_work():
+    plan = hand_plan()
+    # FFT crops: the layer's box grown by margin (5) and radius (5): 15 x 15 and 20 x 20 px,
+    # so FFTs of fast_size(15 + 5) = 20 and fast_size(20 + 5) = 25.
+    assert str(plan).splitlines() == [
+        "plan: 2 x 50x40 px (3 channels, float32) at 9.375 arcmin/px, quality draft, soft layers every "
+        "0.25 D, accommodation 0.5 D (PSF sizes are upper bounds until the PSFs exist)",
+        " proximity D  distance m     pixels   PSF    path  why",
+        "      0.7500        1.33        500    11     fft  batched FFT",
+        "      0.5000           2       1500     5  direct  5 px kernel: direct convolution",
+        "      0.0000         inf        100     1    copy  in focus: delta PSF, copied",
+        "3 layers, 5 convolutions; FFT sizes 20x20, 25x25; margin 5 px (reflect borders); mono PSFs "
+        "shared by all channels",
+        "skipped: 1 empty layers never built; no occlusion work in 2 of 2 images (no depth jumps: "
+        "layers add)",
+        "PSFs: 3 slices, rays, rgb, 62500 rays, crop 0.995, key 0123456789ab",
+        f"estimate: {plan.estimate()}",
+    ]
+
+
+def test_exact_plan_with_rgb_psfs_and_jumps_everywhere_prints_no_skipped_work():
+    base = hand_plan()
+    far = LayerPlan(0, 1e-9, 100.4, (0,), ((0, 10, 0, 20),), 0, "copy")
+    lines = str(hand_plan(psf_exact=True, psf_channels=3, psf_request=None, empty=(), occlusion=(True, True),
+                          layers=(far,) + base.layers[1:])).splitlines()
+    assert lines[0].endswith("accommodation 0.5 D")
+    assert lines[4] == "      0.0000         inf        100     1    copy  in focus: delta PSF, copied"
+    assert lines[5].endswith("margin 5 px (reflect borders); one PSF per channel")
+    assert len(lines) == 7 and lines[6].startswith("estimate: ")
+
+
+def test_layer_sizes_and_reasons():
+    wide = LayerPlan(4, 1.0, 1.0, (0,), ((0, 1, 0, 1),), 70, "fft/4")
+    assert wide.psf_size == 141 and wide.why == "radius 70 px: FFT on a 4x coarser grid"
+    # A margin as wide as the image cannot be reflected: replicated instead.
+    assert hand_plan().border == "reflect" and hand_plan(shape=(2, 3, 5, 50)).border == "replicate"
