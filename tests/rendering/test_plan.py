@@ -1,4 +1,5 @@
 """RenderPlan: every decision the renderer makes, visible before it runs."""
+import math
 from types import SimpleNamespace
 
 import pytest
@@ -8,6 +9,7 @@ from vrtorch import (ArgumentError, PSFCache, ThinLens, Wavefront, execute, plan
                      render)
 from vrtorch.rendering import plan_psfs
 from vrtorch.rendering.inputs import pixel_arcmin_for
+from vrtorch.rendering.cost import CostModel, Estimate, peak_bytes, plan_counts
 from vrtorch.rendering.plan import LayerPlan, RenderPlan
 
 FOV = 10.0
@@ -180,3 +182,39 @@ def test_layer_sizes_and_reasons():
     assert wide.psf_size == 141 and wide.why == "radius 70 px: FFT on a 4x coarser grid"
     # A margin as wide as the image cannot be reflected: replicated instead.
     assert hand_plan().border == "reflect" and hand_plan(shape=(2, 3, 5, 50)).border == "replicate"
+
+
+def test_cost_counts_and_peak_memory_of_a_plan_worked_out_by_hand():
+    plan = hand_plan()
+    # Crops (padded coordinates): image 0 copy 10 x 20, direct 19 x 24, FFT 15 x 15 (20 x 20);
+    # image 1 direct 44 x 54 (clipped to the 50 x 60 padded frame), FFT 20 x 20 (25 x 25).
+    # 3 colour channels + 1 coverage channel.
+    fft = 4 * 400 * math.log2(400) + 4 * 625 * math.log2(625)
+    counts = plan_counts(plan)
+    assert counts == pytest.approx(dict(fft=fft, direct=4 * (456 + 2376) * 25, copy=4 * 200,
+                                        layering=3657, compositing=4 * 3657, rays=3 * 62_500, wave=0.0,
+                                        frames=2 * 50 * 60), rel=1e-12)
+    wave = plan_counts(hand_plan(psf_request=SimpleNamespace(proximities=[0, 1, 2], method="wave",
+                                                             channels="rgb")))
+    assert wave["wave"] == 16 * (1 + 5 ** 3 + 11 ** 3) and wave["rays"] == 0
+    mono = plan_counts(hand_plan(psf_request=SimpleNamespace(proximities=[0, 1, 2], method="wave",
+                                                             channels="mono")))
+    assert mono["wave"] == 1 + 5 ** 3 + 11 ** 3
+    # Frames (image, output, coverage, coordinates) + crops (data and result) + FFT spectra
+    # (4 channels x n1 x (n2 // 2 + 1) complex, 3 of them) + kernels.
+    frames, crops, spectra, kernels = 6000 * 8, 2 * 4 * 3657, 4 * 20 * 11 * 6 + 4 * 25 * 13 * 6, 147
+    assert peak_bytes(plan) == 4 * (frames + crops + spectra + kernels)
+    assert peak_bytes(hand_plan(dtype="float64")) == 8 * (frames + crops + spectra + kernels)
+    assert peak_bytes(hand_plan(memory_bytes=4000)) == 4 * (frames + crops + 1000 + kernels)
+    model = CostModel(fft=1, direct=2, copy=3, layering=4, compositing=5, frames=6, rays=7, wave=8, fixed=9)
+    est = model.estimate(plan)
+    psf = 7 * 3 * 62_500
+    assert est.psf_seconds == psf and est.peak_bytes == peak_bytes(plan)
+    assert est.seconds == pytest.approx(psf + fft + 2 * 4 * 2832 * 25 + 3 * 800 + 4 * 3657 + 5 * 4 * 3657
+                                        + 6 * 6000 + 9, rel=1e-12)
+    assert plan.estimate(model) == est
+
+
+def test_estimate_prints_seconds_with_and_without_psfs_and_mebibytes():
+    assert str(Estimate(1.5, 0.25, 3 * 2 ** 20)) == \
+        "1.5 s (0.25 s of it PSFs, 1.25 s with PSFs cached), peak memory 3 MiB"
