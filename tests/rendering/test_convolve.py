@@ -78,12 +78,13 @@ def test_shrunk_kernel_keeps_its_sum_and_its_centre():
         assert small.shape == (2, 2 * r_low + 1, 2 * r_low + 1)
         torch.testing.assert_close(small.sum((-2, -1)), kernel.sum((-2, -1)), rtol=1e-12, atol=0)
     # A delta at the centre stays there; one 4 px right and 2 px down of it, shrunk by 2,
-    # lands 2 px right and 1 px down; one 1 px right splits half and half.
-    for dy, dx, expect in ((0, 0, {(0, 0): 1.0}), (2, 4, {(1, 2): 1.0}),
-                           (0, 1, {(0, 0): 0.5, (0, 1): 0.5})):
+    # lands 2 px right and 1 px down; one 1 px right splits half and half (by 3: 2/3, 1/3).
+    for f, dy, dx, expect in ((2, 0, 0, {(0, 0): 1.0}), (2, 2, 4, {(1, 2): 1.0}),
+                              (2, 0, 1, {(0, 0): 0.5, (0, 1): 0.5}),
+                              (3, 0, 1, {(0, 0): 2 / 3, (0, 1): 1 / 3})):
         delta = torch.zeros(1, 9, 9, dtype=torch.float64)
         delta[0, 4 + dy, 4 + dx] = 1.0
-        small = shrink_kernel(delta, 2)[0]
+        small = shrink_kernel(delta, f)[0]
         c = small.shape[-1] // 2
         want = torch.zeros_like(small)
         for (oy, ox), v in expect.items():
