@@ -169,3 +169,17 @@ def test_coarse_grid_path_is_a_low_pass_of_the_full_resolution_convolution():
     flat = torch.full((1, 64, 64), 0.7, dtype=torch.float64)
     (job,) = convolve_jobs([ConvJob(flat, kernel, 0)], lowres_radius=10)
     torch.testing.assert_close(job.out[0, 28:36, 28:36], flat[0, 28:36, 28:36], rtol=1e-12, atol=0)
+
+
+def test_coarse_grids_keep_the_window_and_each_kernel_its_own_spectrum():
+    g = torch.Generator().manual_seed(6)
+    data = torch.rand(1, 85, 87, generator=g, dtype=torch.float64)  # not multiples of 4
+    box = torch.ones(1, 81, 81, dtype=torch.float64) / 81 ** 2
+    upper = torch.zeros(1, 81, 81, dtype=torch.float64)
+    upper[:, :41] = 1 / (41 * 81)  # the top half of the box: the same width, another kernel
+    jobs = convolve_jobs([ConvJob(data, box, "box"), ConvJob(data, upper, "upper")], lowres_radius=10)
+    for job, kernel in zip(jobs, (box, upper)):
+        assert job.path == "fft/4" and job.out.shape == data.shape
+        full = torch.from_numpy(convolve2d(data[0].numpy(), kernel[0].numpy(), mode="same"))
+        assert float((job.out[0] - full).abs().max()) < 0.03
+    assert float((jobs[0].out - jobs[1].out).abs().max()) > 0.05

@@ -218,3 +218,27 @@ def test_cost_counts_and_peak_memory_of_a_plan_worked_out_by_hand():
 def test_estimate_prints_seconds_with_and_without_psfs_and_mebibytes():
     assert str(Estimate(1.5, 0.25, 3 * 2 ** 20)) == \
         "1.5 s (0.25 s of it PSFs, 1.25 s with PSFs cached), peak memory 3 MiB"
+
+
+def test_crops_near_depth_jumps_grow_by_the_fill_band_and_the_psf():
+    """Occlusion jobs: the layer's box joined with the slab below's, grown by its radius,
+    the widest twin's (layers k - 1, k, k + 1) and the widest nearer layer's, clipped to
+    the padded frame (margin 5)."""
+    plan = hand_plan(shape=(2, 1, 40, 50), occlusion=(True, True))
+    assert [(j.image, j.layer, j.box, j.path, j.fft_shape) for j in plan.jobs()] == [
+        (0, 0, (0, 20, 0, 30), "copy", None),  # grown by 0 + 0 + 5
+        (0, 2, (0, 37, 3, 47), "direct", None),  # 2 + 5 + 5
+        (0, 3, (0, 40, 0, 50), "fft", (45, 56)),  # layers 2 and 3's boxes, grown by 5 + 5 + 5
+        (1, 2, (0, 50, 0, 60), "direct", None),  # clipped to the 50 x 60 padded frame
+        (1, 3, (0, 50, 0, 60), "fft", (56, 70)),
+    ]
+    # A wide lower twin, narrower nearer layers, and a coarse grid (radius 4 >= 2 x 2).
+    layers = (LayerPlan(1, 1.0, 1.0, (0,), ((0, 10, 0, 10),), 4, "fft/2"),
+              LayerPlan(2, 1.5, 1.0, (0,), ((10, 20, 10, 20),), 1, "direct"),
+              LayerPlan(3, 2.0, 1.0, (0,), ((20, 30, 20, 30),), 2, "direct"))
+    plan = hand_plan(shape=(1, 1, 40, 50), occlusion=(True,), layers=layers, lowres_radius=2, empty=())
+    assert [(j.layer, j.box, j.fft_shape) for j in plan.jobs()] == [
+        (1, (0, 26, 0, 26), (16, 16)),  # 4 + 4 + 4; FFT of ceil(26 / 2) + ceil(4 / 2) + 1
+        (2, (0, 31, 0, 31), None),  # boxes of 1 and 2, grown by 1 + 4 (its lower twin) + 2
+        (3, (8, 40, 8, 40), None),  # boxes of 2 and 3, grown by 2 + 2 + 2
+    ]
