@@ -5,12 +5,12 @@ from types import SimpleNamespace
 import pytest
 import torch
 
-from vrtorch import (ArgumentError, PSFCache, ThinLens, Wavefront, execute, plan_render, psf_stack,
-                     render)
+from vrtorch import (ArgumentError, PSFCache, PSFStack, ThinLens, Wavefront, execute, plan_render,
+                     psf_stack, render)
 from vrtorch.rendering import plan_psfs
-from vrtorch.rendering.inputs import pixel_arcmin_for
 from vrtorch.rendering.cost import CostModel, Estimate, peak_bytes, plan_counts
-from vrtorch.rendering.plan import LayerPlan, RenderPlan
+from vrtorch.rendering.inputs import pixel_arcmin_for
+from vrtorch.rendering.plan import LayerPlan, RenderPlan, _stack_grid, check_stack, stack_kernels
 
 FOV = 10.0
 EYE = Wavefront.from_zernike({(2, 0): 0.3, (3, 1): 0.1}, pupil_mm=4.0)
@@ -242,3 +242,44 @@ def test_crops_near_depth_jumps_grow_by_the_fill_band_and_the_psf():
         (2, (0, 31, 0, 31), None),  # boxes of 1 and 2, grown by 1 + 4 (its lower twin) + 2
         (3, (8, 40, 8, 40), None),  # boxes of 2 and 3, grown by 2 + 2 + 2
     ]
+
+
+def delta_stack(proximities, pixel_arcmin, sums=None, dtype=torch.float64):
+    psf = torch.zeros(len(proximities), 1, 3, 3, dtype=dtype)
+    psf[:, :, 1, 1] = 1.0
+    if sums is not None:
+        psf[:, 0, 1, 1] = torch.as_tensor(sums, dtype=dtype)
+    return PSFStack(psf, torch.tensor(proximities, dtype=dtype), pixel_arcmin)
+
+
+def test_a_prepared_stack_must_be_an_equally_spaced_grid_at_the_image_pitch():
+    assert _stack_grid(delta_stack([0.5, 0.75, 1.0], 101.0), 100.0) == (0.5, 0.25)  # 1% off: accepted
+    with pytest.raises(ArgumentError, match="sampled at 101 arcmin/px"):
+        _stack_grid(delta_stack([0.5, 0.75, 1.0], 101.0), 99.99)
+    assert _stack_grid(delta_stack([0.5, 0.75, 1.0], 2.5), 2.5 * 1.0099)[1] == pytest.approx(0.25)
+    assert _stack_grid(delta_stack([2.0], 2.5), 2.5) == (2.0, 1.0)  # one slice: any spacing
+    assert _stack_grid(delta_stack([0.0, 0.25, 0.5 + 1e-8], 2.5), 2.5)[1] == pytest.approx(0.25 + 5e-9)
+    for bad in ([0.5, 0.5, 0.5], [1.0, 0.75, 0.5], [0.0, 0.25, 1.0], [0.0, 0.25, 0.5 + 1e-6]):
+        with pytest.raises(ArgumentError, match="equally spaced ascending"):
+            _stack_grid(delta_stack(bad, 2.5), 2.5)
+
+
+def test_a_prepared_stack_must_hold_finite_psfs_with_positive_sums():
+    check_stack(delta_stack([0.0, 0.5], 2.5, sums=[0.5, 1e-3]))  # any positive energy
+    with pytest.raises(ArgumentError, match=r"^optics \(PSF stack\): expected PSFs with positive sums, got "
+                                            r"0 at slice 1, channel 0"):
+        check_stack(delta_stack([0.0, 0.5, 1.0], 2.5, sums=[1.0, 0.0, 1.0]))
+    with pytest.raises(ArgumentError, match=r"got -1 at slice 0"):
+        check_stack(delta_stack([0.0, 0.5], 2.5, sums=[-1.0, 1.0]))
+    with pytest.raises(ArgumentError, match=r"^optics \(PSF stack\)"):
+        check_stack(delta_stack([0.0, 0.5], 2.5, sums=[math.nan, 1.0]))
+
+
+def test_stack_kernels_are_in_the_images_dtype():
+    img, depth = scene(step_depth)
+    stack = delta_stack([0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0, 2.25, 2.5],
+                        pixel_arcmin_for(FOV, img.shape[-1]))
+    plan = plan_render(img, depth, stack, fov_deg=FOV)
+    kernels = stack_kernels(plan, stack)
+    assert set(kernels) == {layer.index for layer in plan.layers}
+    assert all(k.dtype == torch.float32 and k.shape == (1, 1, 1) for k in kernels.values())
