@@ -2,6 +2,7 @@
 convolution (not a correlation) on every path, energy kept, FFT sizes that are
 the smallest 7-smooth numbers, kernels shrunk with their sums and centres kept."""
 import itertools
+from types import SimpleNamespace
 
 import pytest
 import torch
@@ -183,3 +184,18 @@ def test_coarse_grids_keep_the_window_and_each_kernel_its_own_spectrum():
         full = torch.from_numpy(convolve2d(data[0].numpy(), kernel[0].numpy(), mode="same"))
         assert float((job.out[0] - full).abs().max()) < 0.03
     assert float((jobs[0].out - jobs[1].out).abs().max()) > 0.05
+
+
+def test_a_chunks_time_is_shared_by_area_and_every_path_reports_its_own(monkeypatch):
+    ticks = iter(range(1000))
+    monkeypatch.setattr(convolve, "time", SimpleNamespace(perf_counter=lambda: float(next(ticks))))
+    g = torch.Generator().manual_seed(7)
+    kernel = asymmetric_kernel(9)  # radius 4: both crops below take a 14 x 18 FFT
+    a = torch.rand(1, 10, 13, generator=g, dtype=torch.float64)
+    b = torch.rand(3, 9, 14, generator=g, dtype=torch.float64)
+    jobs = convolve_jobs([ConvJob(a, kernel, 0), ConvJob(a, asymmetric_kernel(5), 1), ConvJob(b, kernel, 0)])
+    assert [j.path for j in jobs] == ["fft", "direct", "fft"]
+    assert jobs[1].seconds == 1.0  # one tick of its own
+    # One chunk, one tick: 130 and 378 of its 508 channel-pixels.
+    assert jobs[0].seconds == pytest.approx(130 / 508, rel=1e-12)
+    assert jobs[2].seconds == pytest.approx(378 / 508, rel=1e-12)

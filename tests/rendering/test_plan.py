@@ -1,5 +1,6 @@
 """RenderPlan: every decision the renderer makes, visible before it runs."""
 import math
+import time
 from types import SimpleNamespace
 
 import pytest
@@ -10,6 +11,7 @@ from vrtorch import (ArgumentError, PSFCache, PSFStack, ThinLens, Wavefront, exe
 from vrtorch.rendering import plan_psfs
 from vrtorch.rendering.cost import CostModel, Estimate, peak_bytes, plan_counts
 from vrtorch.rendering.inputs import pixel_arcmin_for
+from vrtorch.rendering.pipeline import render_plan
 from vrtorch.rendering.plan import LayerPlan, RenderPlan, _stack_grid, check_stack, stack_kernels
 
 FOV = 10.0
@@ -283,3 +285,19 @@ def test_stack_kernels_are_in_the_images_dtype():
     kernels = stack_kernels(plan, stack)
     assert set(kernels) == {layer.index for layer in plan.layers}
     assert all(k.dtype == torch.float32 and k.shape == (1, 1, 1) for k in kernels.values())
+
+
+def test_report_counts_cached_and_built_psf_slices_and_the_whole_time():
+    img, depth = scene(step_depth)
+    plan = plan_render(img, depth, EYE, fov_deg=FOV, quality="draft")
+    n = len(plan.layers)
+    cache = PSFCache()
+    first = render_plan(plan, img, depth, EYE, psf_cache=cache).report
+    assert first.psf_slices == (0, n) and not first.psf_cached
+    start = time.perf_counter() - 1000.0  # as if the caller had started 1000 s ago
+    again = render_plan(plan, img, depth, EYE, psf_cache=cache, t_start=start).report
+    assert again.psf_slices == (n, 0) and again.psf_cached
+    assert 1000.0 < again.total_seconds < 1000.0 + 600 and 0 <= again.psf_seconds < again.total_seconds
+    stack = psf_stack(EYE, torch.arange(0, 3.01, 0.25).tolist(), plan.pixel_arcmin, rays=20_000)
+    prepared = render(img, depth, stack, fov_deg=FOV).report
+    assert prepared.psf_slices == (0, 0) and not prepared.psf_cached
