@@ -1,0 +1,87 @@
+"""execute() with kernels chosen by hand: a PSF of half the energy is
+normalised away (and noted), timings are the stages' own (a fake clock),
+and the plan's kernels, dtype and device are enforced."""
+import importlib
+from types import SimpleNamespace
+
+import pytest
+import torch
+
+from vrtorch import ArgumentError, ShapeError, Wavefront, execute, plan_render
+
+execute_module = importlib.import_module("vrtorch.rendering.execute")  # the package exports the function
+
+EYE = Wavefront.from_zernike({(2, 0): 0.3}, pupil_mm=4.0)
+FOV = 10.0
+
+
+def scene(B=1, H=24, W=32, jump=True):
+    g = torch.Generator().manual_seed(0)
+    img = torch.rand(B, 3, H, W, generator=g, dtype=torch.float64)
+    depth = torch.full((B, 1, H, W), 0.5, dtype=torch.float64)
+    if jump:
+        depth[..., :, W // 2:] = 3.0
+    return img, depth
+
+
+def scaled_deltas(plan, energy):
+    out = {}
+    for layer in plan.layers:
+        k = torch.zeros(3, 3, 3, dtype=torch.float64)
+        k[:, 1, 1] = energy
+        out[layer.index] = k
+    return out
+
+
+@pytest.mark.parametrize("jump", [True, False])
+def test_psfs_of_half_the_energy_are_normalised_and_noted_and_deltas_are_copies(jump):
+    img, depth = scene(jump=jump)
+    plan = plan_render(img, depth, EYE, fov_deg=FOV, quality="draft")
+    result = execute(plan, img, depth, scaled_deltas(plan, 0.5))
+    if not jump:  # layers add: half the light and half the coverage everywhere
+        torch.testing.assert_close(result.image, img, rtol=1e-12, atol=0)
+    assert result.report.min_coverage == pytest.approx(0.5, rel=1e-12)
+    assert "coverage fell to 0.500 somewhere and was normalised" in result.report.notes
+    assert {lr.path for lr in result.report.layers} == {"direct"}
+    full = execute(plan, img, depth, scaled_deltas(plan, 1.0))
+    assert full.report.min_coverage == pytest.approx(1.0, rel=1e-12) and full.report.notes == []
+    torch.testing.assert_close(full.image, img, rtol=1e-12, atol=0)
+    assert {lr.path for lr in full.report.layers} == {"copy"}
+
+
+def test_each_stage_reports_its_own_time(monkeypatch):
+    ticks = iter(range(100))
+    monkeypatch.setattr(execute_module, "time", SimpleNamespace(perf_counter=lambda: float(next(ticks))))
+    img, depth = scene()
+    plan = plan_render(img, depth, EYE, fov_deg=FOV, quality="draft")
+    report = execute(plan, img, depth, scaled_deltas(plan, 1.0)).report
+    # Clock reads: start 0, layering 1-2, convolution 3-4, compositing 5-6, total at 7.
+    assert (report.layer_seconds, report.convolve_seconds, report.composite_seconds,
+            report.total_seconds) == (1.0, 1.0, 1.0, 7.0)
+
+
+def test_the_report_lists_each_layers_crops_near_first():
+    img, depth = scene(B=2)
+    depth[1] = 0.5  # image 1 is one plane: one layer of the two
+    plan = plan_render(img, depth, EYE, fov_deg=FOV, quality="draft")
+    report = execute(plan, img, depth, scaled_deltas(plan, 1.0)).report
+    assert [lr.index for lr in report.layers] == [layer.index for layer in reversed(plan.layers)]
+    for lr, layer in zip(report.layers, reversed(plan.layers)):
+        assert (lr.proximity, lr.pixels, lr.psf_size) == (layer.proximity, layer.pixels, 3)
+        assert sorted(set(lr.images)) == list(layer.images) and len(lr.boxes) == len(lr.images)
+        assert lr.fft_shapes == [] and lr.seconds >= 0
+
+
+def test_the_plans_kernels_shape_dtype_and_device_are_enforced():
+    img, depth = scene()
+    plan = plan_render(img, depth, EYE, fov_deg=FOV, quality="draft")
+    kernels = scaled_deltas(plan, 1.0)
+    with pytest.raises(ArgumentError, match=r"^psfs: expected kernels for layers"):
+        execute(plan, img, depth, dict(list(kernels.items())[1:]))
+    with pytest.raises(ShapeError, match="the plan's"):
+        execute(plan, img[..., :-1], depth[..., :-1], kernels)
+    with pytest.raises(ArgumentError, match=r"^image: expected the plan's dtype and device \(float64, cpu\)"):
+        execute(plan, img.float(), depth, kernels)
+    empty = plan_render(img[:0], depth[:0], EYE, fov_deg=FOV)
+    out = execute(empty, img[:0], depth[:0], {})
+    assert out.image.shape == (0, 3, 24, 32) and out.report.plan is empty
