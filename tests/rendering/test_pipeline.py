@@ -1,0 +1,52 @@
+"""render()'s documented defaults, and its routing: one optics or one per image,
+layered qualities through execute and 'reference' through the warp."""
+import torch
+
+from vrtorch import Wavefront, plan_render, render
+from vrtorch.rendering.settings import DEFAULT_MEMORY_BYTES, QUALITY
+from vrtorch.rendering.warp import WarpReport
+
+EYE = Wavefront.from_zernike({(2, 0): 0.3}, pupil_mm=4.0)
+FOV = 6.0
+
+
+def scene(B=1, C=1, H=16, W=20):
+    g = torch.Generator().manual_seed(0)
+    img = torch.rand(B, C, H, W, generator=g, dtype=torch.float64)
+    depth = torch.full((B, 1, H, W), 2.0, dtype=torch.float64)
+    depth[..., W // 2:] = 0.5
+    return img, depth
+
+
+def test_render_defaults_are_the_documented_ones():
+    img, depth = scene()
+    plan = render(img, depth, EYE, fov_deg=FOV).report.plan
+    assert (plan.accommodation, plan.quality, plan.assignment, plan.memory_bytes, plan.pupil_mm) == \
+        (0.0, "default", "soft", DEFAULT_MEMORY_BYTES, 4.0)
+    request = plan.psf_request
+    assert (request.method, request.channels, request.rays, request.seed) == \
+        ("rays", "mono", QUALITY["default"].rays, 0)
+    assert plan.psf_request == plan_render(img, depth, EYE, fov_deg=FOV).psf_request
+
+
+def test_one_optics_per_image_passes_every_setting_through():
+    img, depth = scene(B=2)
+    kw = dict(fov_deg=FOV, quality="draft", pupil_mm=3.0, layer_spacing=0.25, assignment="hard",
+              channels="mono", memory_bytes=1 << 20)
+    each = render(img, depth, [EYE, EYE], **kw)
+    alone = render(img[1:], depth[1:], EYE, **kw)
+    assert torch.equal(each.image[1:], alone.image)
+    plan = each.report[1].plan
+    assert (plan.pupil_mm, plan.spacing, plan.assignment, plan.memory_bytes) == (3.0, 0.25, "hard", 1 << 20)
+    assert each.report[1].psf_slices == (0, len(plan.layers))
+
+
+def test_reference_quality_warps_each_image_through_its_own_optics():
+    img, depth = scene(B=2)
+    kw = dict(fov_deg=FOV, quality="reference", pupil_mm=3.0, channels="mono")
+    each = render(img, depth, [EYE, EYE], **kw)
+    alone = render(img[1:], depth[1:], EYE, **kw)
+    assert all(isinstance(r, WarpReport) for r in each.report) and isinstance(alone.report, WarpReport)
+    torch.testing.assert_close(each.image[1:], alone.image, rtol=0, atol=1e-12)
+    assert each.report[1].plan.pupil_mm == 3.0
+    assert render(img[:0], depth[:0], [], fov_deg=FOV).report == []
