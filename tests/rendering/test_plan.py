@@ -301,3 +301,32 @@ def test_report_counts_cached_and_built_psf_slices_and_the_whole_time():
     stack = psf_stack(EYE, torch.arange(0, 3.01, 0.25).tolist(), plan.pixel_arcmin, rays=20_000)
     prepared = render(img, depth, stack, fov_deg=FOV).report
     assert prepared.psf_slices == (0, 0) and not prepared.psf_cached
+
+
+def test_layer_grid_is_anchored_on_the_far_point_with_the_blur_step_spacing():
+    """A -1 D myope (555 nm, mono: no chromatic shift) focusing 0.5 D: layers from
+    its far point 1 + 0.5 D, every 2 px of blur-diameter step (p dP = 2 pitch), and
+    occlusion acts at a blur-diameter jump of one pixel."""
+    eye = Wavefront.from_refraction(-1.0, pupil_mm=4.0)
+    img, depth = scene(lambda x: torch.where(x < 0.5, torch.full_like(x, 0.5), torch.full_like(x, 1.0)))
+    pitch_mrad = 2 * math.tan(math.radians(FOV) / 2) / 64 * 1e3
+    plan = plan_render(img, depth, eye, fov_deg=FOV, accommodation=0.5, channels="mono")
+    spacing = 2 * pitch_mrad / 4.0
+    assert plan.spacing == pytest.approx(spacing, rel=1e-12) and plan.anchor == pytest.approx(1.5, rel=1e-12)
+    assert plan.jump_layers == pytest.approx(pitch_mrad / (4.0 * spacing), rel=1e-12)  # 0.5 layers
+    ks = [layer.index for layer in plan.layers]
+    for layer in plan.layers:
+        assert layer.proximity == pytest.approx(1.5 + layer.index * spacing, rel=1e-12)
+    # Proximities 1 and 2 D: (1 - 1.5) / spacing = -0.37 and 0.37, each split between two layers.
+    t = [(p - 1.5) / spacing for p in (1.0, 2.0)]
+    assert ks == sorted({math.floor(t[0]), math.floor(t[0]) + 1, math.floor(t[1]), math.floor(t[1]) + 1}) \
+        == [-1, 0, 1]
+    assert plan.psf_request.proximities == pytest.approx([1.0 + k * spacing for k in ks], rel=1e-12)
+    assert plan.occlusion == (True,) and plan.pupil_mm == 4.0 and plan.psf_channels == 1
+    # A wide range of depths widens the spacing to fit the quality's layer cap (16).
+    wide = plan_render(img, torch.where(depth > 0.7, torch.full_like(depth, 100.0), torch.full_like(depth, 0.04)),
+                       eye, fov_deg=FOV, channels="mono")
+    assert wide.spacing == pytest.approx((25 - 0.01) / 16, rel=1e-6)
+    # Without accommodation the anchor is the far point, 1 D: t = 0 (one layer) and 3.33.
+    assert [layer.index for layer in plan_render(img, depth, eye, fov_deg=FOV, layer_spacing=0.3,
+                                                 channels="mono").layers] == [0, 3, 4]
