@@ -12,7 +12,8 @@ from vrtorch.rendering import plan_psfs
 from vrtorch.rendering.cost import CostModel, Estimate, peak_bytes, plan_counts
 from vrtorch.rendering.inputs import pixel_arcmin_for
 from vrtorch.rendering.pipeline import render_plan
-from vrtorch.rendering.plan import LayerPlan, RenderPlan, _stack_grid, check_stack, stack_kernels
+from vrtorch.rendering.plan import (LayerPlan, RenderPlan, _stack_grid, check_stack, psf_settings,
+                                    stack_kernels)
 
 FOV = 10.0
 EYE = Wavefront.from_zernike({(2, 0): 0.3, (3, 1): 0.1}, pupil_mm=4.0)
@@ -330,3 +331,30 @@ def test_layer_grid_is_anchored_on_the_far_point_with_the_blur_step_spacing():
     # Without accommodation the anchor is the far point, 1 D: t = 0 (one layer) and 3.33.
     assert [layer.index for layer in plan_render(img, depth, eye, fov_deg=FOV, layer_spacing=0.3,
                                                  channels="mono").layers] == [0, 3, 4]
+
+
+def test_psf_settings_follow_the_quality_optics_and_generator():
+    g = torch.Generator().manual_seed(9)
+    seed = int(torch.randint(2 ** 31 - 1, (1,), generator=torch.Generator().manual_seed(9)))
+    assert psf_settings(EYE, 3, generator=g) == dict(method="rays", channels="rgb", rays=250_000, seed=seed,
+                                                     chromatic_aberration=True)
+    assert psf_settings(EYE, 1, quality="high", method="wave") == dict(
+        method="wave", channels="mono", rays=1_000_000, seed=0, chromatic_aberration=True)
+    assert psf_settings(ThinLens(50.0, 2.0, 2.0), 3, quality="draft", channels="rgb") == dict(
+        method="rays", channels="rgb", rays=62_500, seed=0, chromatic_aberration=False)
+    assert psf_settings(ThinLens(50.0, 2.0, 2.0), 3)["channels"] == "mono"
+
+
+def test_reference_plans_draw_their_seed_and_refuse_layer_settings():
+    img, depth = scene(step_depth, H=12, W=16)
+    g = torch.Generator().manual_seed(9)
+    seed = int(torch.randint(2 ** 31 - 1, (1,), generator=torch.Generator().manual_seed(9)))
+    plan = plan_render(img, depth, EYE, fov_deg=FOV, quality="reference", generator=g, method="rays",
+                       pupil_mm=3.0, accommodation=0.5, channels="mono")
+    assert (plan.seed, plan.pupil_mm, plan.accommodation, plan.channels) == (seed, 3.0, 0.5, "mono")
+    assert plan_render(img, depth, EYE, fov_deg=FOV, quality="reference").seed == 0
+    with pytest.raises(ArgumentError, match=r"^layer_spacing, method: not used with quality='reference'.*"
+                                            r"leave them out"):
+        plan_render(img, depth, EYE, fov_deg=FOV, quality="reference", layer_spacing=0.2, method="wave")
+    with pytest.raises(ArgumentError, match=r"^assignment: not used .* leave it out"):
+        plan_render(img, depth, EYE, fov_deg=FOV, quality="reference", assignment="hard")
