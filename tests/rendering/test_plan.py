@@ -216,6 +216,9 @@ def test_cost_counts_and_peak_memory_of_a_plan_worked_out_by_hand():
     assert est.seconds == pytest.approx(psf + fft + 2 * 4 * 2832 * 25 + 3 * 800 + 4 * 3657 + 5 * 4 * 3657
                                         + 6 * 6000 + 9, rel=1e-12)
     assert plan.estimate(model) == est
+    wave = model.estimate(hand_plan(psf_request=SimpleNamespace(proximities=[0, 1, 2], method="wave",
+                                                                channels="mono")))
+    assert wave.psf_seconds == 8 * (1 + 5 ** 3 + 11 ** 3)
 
 
 def test_estimate_prints_seconds_with_and_without_psfs_and_mebibytes():

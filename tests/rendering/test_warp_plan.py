@@ -37,6 +37,7 @@ def test_warp_estimate_counts_splats_frames_and_one_chunk():
     frames = (4 * 16 + 2) * 3 * 20 * 30 + 4 * (3 + 1) * padded  # views, output, noise; padded frames
     est = PLAN.estimate()
     assert est.seconds == pytest.approx(3e-7 * 4096 * padded, rel=1e-12) and est.psf_seconds == 0.0
+    assert replace(PLAN, shape=(2, 3, 20, 30)).estimate().seconds == pytest.approx(2 * est.seconds, rel=1e-12)
     assert est.peak_bytes == (1 << 16) * 160 + 4 * frames  # a chunk of 2^16 splats x 160 bytes
     assert replace(PLAN, dtype="float64").estimate().peak_bytes == (1 << 16) * 160 + 8 * frames
     assert replace(PLAN, memory_bytes=1_000_000).estimate().peak_bytes == 1_000_000 + 4 * frames
