@@ -177,6 +177,7 @@ def test_exact_plan_with_rgb_psfs_and_jumps_everywhere_prints_no_skipped_work():
     assert lines[0].endswith("accommodation 0.5 D")
     assert lines[4] == "      0.0000         inf        100     1    copy  in focus: delta PSF, copied"
     assert lines[5].endswith("margin 5 px (reflect borders); one PSF per channel")
+    assert "FFT sizes none;" in str(hand_plan(layers=base.layers[:2]))
     assert len(lines) == 7 and lines[6].startswith("estimate: ")
 
 
@@ -209,6 +210,9 @@ def test_cost_counts_and_peak_memory_of_a_plan_worked_out_by_hand():
     assert peak_bytes(plan) == 4 * (frames + crops + spectra + kernels)
     assert peak_bytes(hand_plan(dtype="float64")) == 8 * (frames + crops + spectra + kernels)
     assert peak_bytes(hand_plan(memory_bytes=4000)) == 4 * (frames + crops + 1000 + kernels)
+    assert peak_bytes(hand_plan(memory_bytes=4003)) == 4 * (frames + crops + 1000 + kernels)  # whole floats
+    both = (LayerPlan(0, 0.0, 1.0, (0, 1), ((0, 10, 0, 20), (0, 10, 0, 20)), 0, "copy"),)
+    assert plan_counts(hand_plan(layers=both))["copy"] == 2 * 4 * 200  # every copy counts
     model = CostModel(fft=1, direct=2, copy=3, layering=4, compositing=5, frames=6, rays=7, wave=8, fixed=9)
     est = model.estimate(plan)
     psf = 7 * 3 * 62_500

@@ -84,6 +84,21 @@ def test_a_camera_blurs_every_channel_with_one_achromatic_psf():
     psf = stack(camera, [1.0], "mono").psf
     assert psf.shape[1] == 1
     torch.testing.assert_close(got, scattered(img, [torch.ones_like(depth)], psf), rtol=0, atol=1e-12)
+    # RGB PSFs of a camera differ by diffraction only: no chromatic aberration.
+    got = render_reference(img, depth, camera, fov_deg=FOV, quality="draft", proximity_step=0.25,
+                           channels="rgb").image
+    want = scattered(img, [torch.ones_like(depth)], stack(camera, [1.0], "rgb").psf)
+    torch.testing.assert_close(got, want, rtol=0, atol=1e-12)
+
+
+def test_the_ray_seed_is_drawn_from_the_generator():
+    img = image(C=1)
+    depth = torch.full((1, 1, H, W), 1.0, dtype=torch.float64)
+    seed = int(torch.randint(2 ** 31 - 1, (1,), generator=torch.Generator().manual_seed(5)))
+    got = render_reference(img, depth, EYE, fov_deg=FOV, quality="draft", proximity_step=0.5,
+                           generator=torch.Generator().manual_seed(5)).image
+    want = psf_stack(EYE, [1.0], pixel_arcmin_for(FOV, W), rays=QUALITY["draft"].rays, seed=seed).psf
+    torch.testing.assert_close(got, scattered(img, [torch.ones_like(depth)], want), rtol=0, atol=1e-12)
 
 
 def test_float32_follows_the_input_and_agrees_with_float64():

@@ -43,8 +43,10 @@ def test_report_without_cache_hits_or_skipped_work_says_neither():
     r.psf_slices = (0, 4)
     r.plan.empty, r.plan.occlusion = (), (True, True)
     r.notes = []
+    r.layers[-1].proximity = 1e-9  # as good as infinity
     lines = str(r).splitlines()
     assert len(lines) == 7 and "PSFs 2500 ms, layering" in lines[-1]
+    assert lines[5] == "      0.0000         inf       5000     1     copy      0.0"
 
 
 def test_reference_report_prints_its_levels():
