@@ -2,7 +2,9 @@
 masked convolution with the uncropped PSF that psf_stack gives for it, with
 the render's defaults (accommodation 0, the eye's pupil, RGB for an eye's
 colour image and mono for a camera, a step of 1/16 of a blur-diameter pixel)."""
+import importlib
 import math
+from types import SimpleNamespace
 
 import pytest
 import torch
@@ -22,16 +24,17 @@ def image(C=3, seed=0):
     return torch.rand(1, C, H, W, generator=g, dtype=torch.float64)
 
 
-def scattered(img, masks, psfs):
-    """sum over levels of (image * mask) convolved with the level's PSF, borders reflected."""
+def scattered(img, masks, psfs, h=H, w=W):
+    """sum over levels of (image * mask) convolved with the level's PSF, borders
+    reflected (replicated for PSFs as wide as the image)."""
     r = psfs[0].shape[-1] // 2
     C = img.shape[1]
-    mode = "reflect" if r < min(H, W) else "replicate"
+    mode = "reflect" if r < min(h, w) else "replicate"
     out = 0
     for mask, psf in zip(masks, psfs):
         weight = psf.flip(-1, -2).expand(C, -1, -1)[:, None].to(img.dtype)
         layer = F.pad(img, (r,) * 4, mode=mode) * F.pad(mask, (r,) * 4, mode=mode)
-        out = out + F.conv2d(F.pad(layer, (r,) * 4), weight, groups=C)[..., r:r + H, r:r + W]
+        out = out + F.conv2d(F.pad(layer, (r,) * 4), weight, groups=C)[..., r:r + h, r:r + w]
     return out
 
 
@@ -118,3 +121,65 @@ def test_an_empty_batch_and_a_layered_quality_only():
     with pytest.raises(ArgumentError, match="^quality: "):
         render_reference(image(), torch.ones(1, 1, H, W, dtype=torch.float64), EYE, fov_deg=FOV,
                          quality="reference")
+
+
+reference_module = importlib.import_module("vrtorch.rendering.reference")
+
+
+def test_levels_are_convolved_in_groups_that_fit_the_budget(monkeypatch):
+    """Three levels, FFT-sized PSFs (a 1 arcmin pitch): each level its own kernel,
+    and as many masked frames per call as fit memory_bytes (4 frames' worth each)."""
+    fov, w = 0.5, 30
+    img = torch.rand(1, 1, 24, w, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    depth = torch.full((1, 1, 24, w), 1.0, dtype=torch.float64)
+    depth[..., 8:16, :] = 0.5
+    depth[..., 16:, :] = 1 / 3
+    calls = []
+    convolve = reference_module.convolve_jobs
+    monkeypatch.setattr(reference_module, "convolve_jobs",
+                        lambda jobs, **kw: calls.append((len(jobs), kw)) or convolve(jobs, **kw))
+    kw = dict(fov_deg=fov, quality="draft", proximity_step=1.0, channels="mono")
+    one = render_reference(img, depth, EYE, **kw)
+    r = one.report.reference["psf_size"] // 2
+    assert r > 3  # FFT path
+    frame = (24 + 2 * r) * (w + 2 * r) * 8 * 4  # masked frame, spectrum, result: 4 frames of float64
+    assert calls == [(3, dict(memory_bytes=1 << 30))]
+    calls.clear()
+    split = render_reference(img, depth, EYE, memory_bytes=2 * frame, **kw)
+    assert calls == [(2, dict(memory_bytes=2 * frame)), (1, dict(memory_bytes=2 * frame))]
+    calls.clear()
+    render_reference(img, depth, EYE, memory_bytes=1, **kw)
+    assert [n for n, _ in calls] == [1, 1, 1]
+    torch.testing.assert_close(split.image, one.image, rtol=0, atol=1e-12)
+    pitch = pixel_arcmin_for(fov, w)
+    psfs = psf_stack(EYE, [1.0, 2.0, 3.0], pitch, rays=QUALITY["draft"].rays, seed=0).psf
+    masks = [(depth == d).to(img.dtype) for d in (1.0, 0.5, 1 / 3)]
+    torch.testing.assert_close(one.image, scattered(img, masks, psfs, 24, w), rtol=0, atol=1e-12)
+
+
+def test_psfs_as_wide_as_the_image_extend_it_by_replication():
+    fov, h, w = 1.5, 20, 60
+    img = torch.rand(1, 1, h, w, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
+    depth = torch.full((1, 1, h, w), 0.15, dtype=torch.float64)  # 6.7 D: a PSF taller than the image
+    got = render_reference(img, depth, EYE, fov_deg=fov, quality="draft", proximity_step=0.5)
+    r = got.report.reference["psf_size"] // 2
+    assert h <= r < w
+    psf = psf_stack(EYE, [float(torch.round(1 / depth[0, 0, 0, 0] / 0.5)) * 0.5], pixel_arcmin_for(fov, w),
+                    rays=QUALITY["draft"].rays, seed=0).psf
+    torch.testing.assert_close(got.image, scattered(img, [torch.ones_like(depth)], psf, h, w), rtol=0, atol=1e-12)
+    # An image exactly as tall as the radius (the PSF depends on the width only) cannot be
+    # reflected either.
+    img = torch.rand(1, 1, r, w, generator=torch.Generator().manual_seed(3), dtype=torch.float64)
+    depth = torch.full((1, 1, r, w), 0.15, dtype=torch.float64)
+    got = render_reference(img, depth, EYE, fov_deg=fov, quality="draft", proximity_step=0.5)
+    assert got.report.reference["psf_size"] == 2 * r + 1
+    want = scattered(img, [torch.ones_like(depth)], psf, r, w)
+    torch.testing.assert_close(got.image, want, rtol=0, atol=1e-12)
+
+
+def test_the_report_gives_the_whole_time(monkeypatch):
+    ticks = iter(range(100))
+    monkeypatch.setattr(reference_module, "time", SimpleNamespace(perf_counter=lambda: float(next(ticks))))
+    depth = torch.full((1, 1, H, W), 1.0, dtype=torch.float64)
+    report = render_reference(image(C=1), depth, EYE, fov_deg=FOV, quality="draft").report
+    assert report.total_seconds == 1.0  # clock read at the start and at the end
