@@ -107,7 +107,7 @@ def test_smoothing_keeps_flat_colour_flat_and_blurs_a_step():
     assert 0.2 < float(out[20, 24]) < 0.8 and bool((out[:, 1:] >= out[:, :-1] - 1e-12).all())
 
 
-def step_coordinates(H=40, W=60, edge=30):
+def step_coordinates(H=40, W=120, edge=60):
     t = torch.zeros(H, W, dtype=torch.float64)
     t[:, edge:] = 3.0
     return t
@@ -121,20 +121,28 @@ def test_no_jump_no_occlusion_zone():
 
 @pytest.mark.parametrize("axis", [0, 1])
 def test_occlusion_zone_is_one_at_the_jump_and_falls_to_zero_away_from_it(axis):
+    """A jump between columns 59 and 60 (or rows): fill is 1 within the radius r (3),
+    falls to 0 across the 7 px blur past its 2 r band; hide is 1 wherever fill is
+    not 0 and falls to 0 past its 4 r band; both mirror-symmetric about the jump."""
     t = step_coordinates()
     t = t if axis == 1 else t.T.contiguous()
     r = 3
     fill, hide = occlusion_zone(t, 0.5, r)
-    dist = (torch.arange(60, dtype=torch.float64) - 29.5).abs()  # from the jump, along the axis
-    dist = dist.expand(40, 60) if axis == 1 else dist[:, None].expand(60, 40)
-    assert bool((fill[dist <= r] > 0.97).all())  # within the radius: full fill
-    assert not fill[dist > 6 * r].any() and not hide[dist > 12 * r].any()
-    assert bool((hide[fill > 0] == 1).all()) and bool((hide >= fill).all())
-    assert bool((hide[dist <= 4 * r] > 0.5).all()) and 0 <= float(fill.min()) <= float(fill.max()) <= 1
+    dist = (torch.arange(120, dtype=torch.float64) - 59.5).abs()  # from the jump, along the axis
+    dist = dist.expand(40, 120) if axis == 1 else dist[:, None].expand(120, 40)
+    torch.testing.assert_close(fill[dist <= r + 0.5], torch.ones_like(fill[dist <= r + 0.5]))
+    assert bool((fill[dist <= 2 * r + 2.5] > 0.05).all()) and not fill[dist > 2 * r + 3.5].any()
+    assert bool((hide[dist <= 2 * r + 3.5] == 1).all()) and bool((hide[dist <= 4 * r + 2.5] > 0.05).all())
+    assert not hide[dist > 4 * r + 3.5].any()
+    flip = -1 if axis == 1 else 0
+    assert torch.equal(fill, fill.flip(flip)) and torch.equal(hide, hide.flip(flip))
+    assert 0 <= float(fill.min()) and float(hide.max()) <= 1
 
 
-def test_jumps_below_the_threshold_are_not_edges():
+@pytest.mark.parametrize("axis", [0, 1])
+def test_jumps_below_the_threshold_are_not_edges(axis):
     t = step_coordinates()
+    t = t if axis == 1 else t.T.contiguous()
     assert not occlusion_zone(t, 3.0, 3)[0].any()  # a jump of 3.0 is not more than 3.0
     assert occlusion_zone(t, 2.99, 3)[0].any()
 
