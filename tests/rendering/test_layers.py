@@ -97,6 +97,44 @@ def test_wide_dilation_covers_the_radius_and_less_than_two_coarse_pixels_more(ra
     assert bool((out <= square_dilation(mask, radius + 2 * f - 1)).all())
 
 
+@pytest.mark.parametrize("radius", [16, 40])
+def test_wide_dilation_is_made_on_a_grid_coarser_by_radius_over_8(radius):
+    mask = torch.zeros(97, 101, dtype=torch.float64)
+    mask[40, 41] = 1.0
+    f = radius // 8
+    n, m = 97 // f * f, 101 // f * f
+    blocks = _dilate(mask, radius)[:n, :m].reshape(n // f, f, m // f, f)
+    assert torch.equal(blocks.amax((1, 3)), blocks.amin((1, 3)))  # constant on f x f blocks
+
+
+def line_spread(x, radius, axis):
+    """Centre and standard deviation of the smoothed profile across a line (C=1)."""
+    out = _smooth(x, radius)[0]
+    p = out[out.shape[0] // 2] if axis == 1 else out[:, out.shape[1] // 2]
+    i = torch.arange(p.numel(), dtype=torch.float64)
+    m = (p * i).sum() / p.sum()
+    return float(m), float(((p * (i - m) ** 2).sum() / p.sum()).sqrt()), float(p.sum())
+
+
+@pytest.mark.parametrize("radius", [8, 16, 40])
+@pytest.mark.parametrize("axis", [0, 1])
+def test_smoothing_is_a_blur_of_about_half_the_radius_on_both_axes(radius, axis):
+    x = torch.zeros(1, 200, 240, dtype=torch.float64)
+    if axis == 1:
+        x[0, :, 120] = 1.0
+    else:
+        x[0, 100, :] = 1.0
+    centre, sigma, energy = line_spread(x, radius, axis)
+    assert 0.35 * radius < sigma < 0.5 * radius
+    assert abs(centre - (120 if axis == 1 else 100)) <= radius // 8 and energy == pytest.approx(1.0, rel=1e-12)
+
+
+def test_smoothing_a_short_or_narrow_image_keeps_its_shape_and_flat_colour():
+    for shape in ((2, 14, 240), (2, 240, 14), (1, 3, 3)):
+        flat = torch.full(shape, 0.3, dtype=torch.float64)
+        torch.testing.assert_close(_smooth(flat, 40), flat, rtol=1e-12, atol=0)
+
+
 def test_smoothing_keeps_flat_colour_flat_and_blurs_a_step():
     flat = torch.full((2, 40, 50), 0.3, dtype=torch.float64)
     torch.testing.assert_close(_smooth(flat, 12), flat, rtol=1e-12, atol=0)
