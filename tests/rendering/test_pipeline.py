@@ -2,7 +2,9 @@
 layered qualities through execute and 'reference' through the warp."""
 import torch
 
-from vrtorch import Wavefront, plan_render, render
+from vrtorch import Wavefront, plan_render, psf_stack, render
+from vrtorch.rendering.inputs import pixel_arcmin_for
+from vrtorch.rendering.pipeline import plan_psfs
 from vrtorch.rendering.settings import DEFAULT_MEMORY_BYTES, QUALITY
 from vrtorch.rendering.warp import WarpReport
 
@@ -50,3 +52,23 @@ def test_reference_quality_warps_each_image_through_its_own_optics():
     torch.testing.assert_close(each.image[1:], alone.image, rtol=0, atol=1e-12)
     assert each.report[1].plan.pupil_mm == 3.0
     assert render(img[:0], depth[:0], [], fov_deg=FOV).report == []
+
+
+def test_live_coefficients_give_the_same_render_through_the_render_pupil():
+    """With gradients the PSFs come from the live optics (no cache), rescaled to the
+    render pupil and in the image's dtype: bit for bit the render without them."""
+    img, depth = scene()
+    img = img.float()
+    c = Wavefront.from_zernike({(2, 0): 0.3, (3, 1): 0.1}, pupil_mm=4.0).coefficients
+    kw = dict(fov_deg=FOV, quality="draft", pupil_mm=3.0)
+    plain = render(img, depth.float(), Wavefront(c.clone(), pupil_mm=4.0), **kw).image
+    live = render(img, depth.float(), Wavefront(c.clone().requires_grad_(), pupil_mm=4.0), **kw).image
+    assert live.requires_grad and torch.equal(live.detach(), plain)
+
+
+def test_plan_psfs_counts_no_cache_hits_without_a_cache():
+    img, depth = scene()
+    assert plan_psfs(plan_render(img[:0], depth[:0], EYE, fov_deg=FOV), EYE) == ({}, 0)
+    stack = psf_stack(EYE, [0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0], pixel_arcmin_for(FOV, 20), rays=4096)
+    kernels, hits = plan_psfs(plan_render(img, depth, stack, fov_deg=FOV), stack)
+    assert hits == 0 and kernels
