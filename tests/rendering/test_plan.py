@@ -12,8 +12,8 @@ from vrtorch.rendering import plan_psfs
 from vrtorch.rendering.cost import CostModel, Estimate, peak_bytes, plan_counts
 from vrtorch.rendering.inputs import pixel_arcmin_for
 from vrtorch.rendering.pipeline import render_plan
-from vrtorch.rendering.plan import (LayerPlan, RenderPlan, _stack_grid, check_stack, psf_settings,
-                                    stack_kernels)
+from vrtorch.rendering.plan import (LayerPlan, RenderPlan, _stack_grid, check_stack, has_depth_jumps,
+                                    psf_settings, stack_kernels)
 
 FOV = 10.0
 EYE = Wavefront.from_zernike({(2, 0): 0.3, (3, 1): 0.1}, pupil_mm=4.0)
@@ -365,3 +365,26 @@ def test_reference_plans_draw_their_seed_and_refuse_layer_settings():
         plan_render(img, depth, EYE, fov_deg=FOV, quality="reference", layer_spacing=0.2, method="wave")
     with pytest.raises(ArgumentError, match=r"^assignment: not used .* leave it out"):
         plan_render(img, depth, EYE, fov_deg=FOV, quality="reference", assignment="hard")
+
+
+def test_depth_jumps_are_steps_of_more_than_the_threshold_on_either_axis_per_image():
+    t = torch.zeros(3, 1, 6, 8, dtype=torch.float64)
+    t[0, :, :, 4:] = 0.5  # a step of exactly the threshold: no jump
+    t[1, :, 3:, :] = 0.75  # along the rows
+    t[2, :, :, 7:] = 0.75  # along the columns, at the last one
+    assert has_depth_jumps(t, 0.5).tolist() == [False, True, True]
+    assert has_depth_jumps(t, 0.75).tolist() == [False, False, False]
+    assert has_depth_jumps(t, 0.49).tolist() == [True, True, True]
+
+
+def test_exact_kernels_fix_each_layers_radius_path_and_the_psf_channels():
+    plan = hand_plan()
+    delta = torch.zeros(3, 9, 9)
+    delta[:, 4, 4] = 1.0
+    kernels = {0: delta, 2: torch.full((3, 5, 5), 1 / 25), 3: torch.full((3, 41, 41), 1 / 41 ** 2)}
+    exact = plan.with_kernels(kernels)
+    assert [(lp.radius, lp.path) for lp in exact.layers] == [(4, "copy"), (2, "direct"), (20, "fft")]
+    assert exact.psf_exact and exact.psf_channels == 3 and not plan.psf_exact
+    assert hand_plan(lowres_radius=10).with_kernels(kernels).layers[2].path == "fft/2"  # 20 >= 2 x 10
+    assert [lp.index for lp in exact.layers] == [0, 2, 3] and exact.layers[1].boxes == plan.layers[1].boxes
+    assert hand_plan(layers=()).with_kernels({}).psf_channels == 1
