@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from vrtorch import ArgumentError, ShapeError, Wavefront, execute, plan_render
+from vrtorch.rendering.convolve import fast_size
 
 execute_module = importlib.import_module("vrtorch.rendering.execute")  # the package exports the function
 
@@ -85,3 +86,20 @@ def test_the_plans_kernels_shape_dtype_and_device_are_enforced():
     empty = plan_render(img[:0], depth[:0], EYE, fov_deg=FOV)
     out = execute(empty, img[:0], depth[:0], {})
     assert out.image.shape == (0, 3, 24, 32) and out.report.plan is empty
+
+
+def test_each_layer_reports_its_crops_fft_sizes_and_summed_time(monkeypatch):
+    ticks = iter(range(10_000))
+    convolve_module = importlib.import_module("vrtorch.rendering.convolve")
+    monkeypatch.setattr(convolve_module, "time", SimpleNamespace(perf_counter=lambda: float(next(ticks))))
+    img, depth = scene(B=2)
+    plan = plan_render(img, depth, EYE, fov_deg=FOV, quality="draft")
+    kernels = scaled_deltas(plan, 1.0)  # copies: one clock tick each
+    report = execute(plan, img, depth, kernels).report
+    for lr in report.layers:
+        assert lr.seconds == len(lr.boxes) > 0 and lr.path == "copy" and lr.fft_shapes == []
+    box = {k: torch.full((3, 9, 9), 1 / 81, dtype=torch.float64) for k in kernels}  # FFT: radius 4
+    report = execute(plan, img, depth, box).report
+    for lr in report.layers:
+        assert lr.path == "fft" and lr.psf_size == 9
+        assert lr.fft_shapes == [(fast_size(y1 - y0 + 4), fast_size(x1 - x0 + 4)) for y0, y1, x0, x1 in lr.boxes]
