@@ -7,8 +7,9 @@ from types import SimpleNamespace
 import pytest
 import torch
 
-from vrtorch import ArgumentError, ShapeError, Wavefront, execute, plan_render
+from vrtorch import ArgumentError, ShapeError, Wavefront, execute, plan_render, psf_stack
 from vrtorch.rendering.convolve import fast_size
+from vrtorch.rendering.inputs import pixel_arcmin_for
 
 execute_module = importlib.import_module("vrtorch.rendering.execute")  # the package exports the function
 
@@ -103,3 +104,16 @@ def test_each_layer_reports_its_crops_fft_sizes_and_summed_time(monkeypatch):
     for lr in report.layers:
         assert lr.path == "fft" and lr.psf_size == 9
         assert lr.fft_shapes == [(fast_size(y1 - y0 + 4), fast_size(x1 - x0 + 4)) for y0, y1, x0, x1 in lr.boxes]
+
+
+def test_coverage_is_noted_below_98_percent_only_and_kernels_take_the_images_dtype():
+    img, _ = scene()
+    depth = torch.full((1, 1, 24, 32), 2.0, dtype=torch.float64)  # 0.5 D: exactly on layer 1
+    stack = psf_stack(EYE, [0.0, 0.5, 1.0], pixel_arcmin_for(FOV, 32), rays=4096)
+    plan = plan_render(img, depth, stack, fov_deg=FOV)
+    assert [layer.index for layer in plan.layers] == [1]
+    for energy, noted in ((0.98, False), (0.97, True)):
+        report = execute(plan, img, depth, scaled_deltas(plan, energy)).report
+        assert report.min_coverage == energy and bool(report.notes) == noted
+    single = {k: v.float() for k, v in scaled_deltas(plan, 0.5).items()}
+    torch.testing.assert_close(execute(plan, img, depth, single).image, img, rtol=1e-12, atol=0)
