@@ -187,7 +187,7 @@ def test_coarse_grids_keep_the_window_and_each_kernel_its_own_spectrum():
 
 
 def test_a_chunks_time_is_shared_by_area_and_every_path_reports_its_own(monkeypatch):
-    ticks = iter(range(1000))
+    ticks = iter(range(10, 1000))
     monkeypatch.setattr(convolve, "time", SimpleNamespace(perf_counter=lambda: float(next(ticks))))
     g = torch.Generator().manual_seed(7)
     kernel = asymmetric_kernel(9)  # radius 4: both crops below take a 14 x 18 FFT

@@ -52,12 +52,12 @@ def test_psfs_of_half_the_energy_are_normalised_and_noted_and_deltas_are_copies(
 
 
 def test_each_stage_reports_its_own_time(monkeypatch):
-    ticks = iter(range(100))
+    ticks = iter(range(10, 100))
     monkeypatch.setattr(execute_module, "time", SimpleNamespace(perf_counter=lambda: float(next(ticks))))
     img, depth = scene()
     plan = plan_render(img, depth, EYE, fov_deg=FOV, quality="draft")
     report = execute(plan, img, depth, scaled_deltas(plan, 1.0)).report
-    # Clock reads: start 0, layering 1-2, convolution 3-4, compositing 5-6, total at 7.
+    # Clock reads: start 10, layering 11-12, convolution 13-14, compositing 15-16, total at 17.
     assert (report.layer_seconds, report.convolve_seconds, report.composite_seconds,
             report.total_seconds) == (1.0, 1.0, 1.0, 7.0)
 

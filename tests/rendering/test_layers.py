@@ -5,6 +5,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from vrtorch.rendering import layers
 from vrtorch.rendering.layers import (_dilate, _smooth, bounding_box, layer_census, layer_coordinate,
                                       layer_weight, occlusion_fill, occlusion_zone, slab_coordinate)
 
@@ -221,6 +222,17 @@ def test_occlusion_fill_takes_the_nearest_colour_behind_an_edge():
     torch.testing.assert_close(fill[:, :, 39], torch.full((1, H), 0.5, dtype=torch.float64), rtol=1e-3, atol=0)
     torch.testing.assert_close(cover[:, 32:40], torch.ones(H, 8, dtype=torch.float64))
     assert not cover[:, 40:].any()
+
+
+@pytest.mark.parametrize("radius,scales", [(3, [4]), (4, [4]), (5, [8, 4]), (20, [32, 16, 8, 4])])
+def test_occlusion_fill_averages_at_4_8_16_px_up_to_the_band_coarse_to_fine(monkeypatch, radius, scales):
+    used = []
+    smooth = layers._smooth
+    monkeypatch.setattr(layers, "_smooth", lambda x, r: used.append(r) or smooth(x, r))
+    weight = torch.zeros(16, 48, dtype=torch.float64)
+    weight[:, :24] = 1.0
+    layers.occlusion_fill(torch.ones(1, 16, 48, dtype=torch.float64), weight, 1 - weight, radius)
+    assert used == scales
 
 
 def test_occlusion_fill_with_nothing_hidden_is_the_layer_itself():

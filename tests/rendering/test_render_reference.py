@@ -178,8 +178,17 @@ def test_psfs_as_wide_as_the_image_extend_it_by_replication():
 
 
 def test_the_report_gives_the_whole_time(monkeypatch):
-    ticks = iter(range(100))
+    ticks = iter(range(10, 100))
     monkeypatch.setattr(reference_module, "time", SimpleNamespace(perf_counter=lambda: float(next(ticks))))
     depth = torch.full((1, 1, H, W), 1.0, dtype=torch.float64)
     report = render_reference(image(C=1), depth, EYE, fov_deg=FOV, quality="draft").report
     assert report.total_seconds == 1.0  # clock read at the start and at the end
+
+
+def test_the_wave_method_is_psf_stacks():
+    img = image(C=1)[..., :8, :10]
+    depth = torch.full((1, 1, 8, 10), 1.0, dtype=torch.float64)
+    got = render_reference(img, depth, EYE, fov_deg=FOV, quality="draft", proximity_step=0.5,
+                           method="wave").image
+    want = psf_stack(EYE, [1.0], pixel_arcmin_for(FOV, 10), method="wave").psf
+    torch.testing.assert_close(got, scattered(img, [torch.ones_like(depth)], want, 8, 10), rtol=0, atol=1e-12)

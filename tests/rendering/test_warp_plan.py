@@ -27,9 +27,10 @@ def test_warp_plan_prints_its_sampling_moves_and_estimate():
         "far side of depth jumps pushed up to 5 px",
         f"estimate: {PLAN.estimate()}",
     ]
-    mono = replace(PLAN, channels="mono", groups=1, chromatic=False)
-    assert "pupil 4 mm, accommodation 0.5 D, mono: 4096 samples (4 replicates x 1 wavelength groups x 1024)" \
-        in str(mono)
+    for chromatic in (False, True):  # an eye's mono plan has one group: no chromatic groups to speak of
+        mono = replace(PLAN, channels="mono", groups=1, chromatic=chromatic)
+        assert "pupil 4 mm, accommodation 0.5 D, mono: 4096 samples (4 replicates x 1 wavelength groups x " \
+            "1024)" in str(mono)
 
 
 def test_warp_estimate_counts_splats_frames_and_one_chunk():
