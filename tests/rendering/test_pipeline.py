@@ -1,5 +1,8 @@
 """render()'s documented defaults, and its routing: one optics or one per image,
 layered qualities through execute and 'reference' through the warp."""
+import importlib
+from types import SimpleNamespace
+
 import torch
 
 from vrtorch import Wavefront, plan_render, psf_stack, render
@@ -72,3 +75,27 @@ def test_plan_psfs_counts_no_cache_hits_without_a_cache():
     stack = psf_stack(EYE, [0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0], pixel_arcmin_for(FOV, 20), rays=4096)
     kernels, hits = plan_psfs(plan_render(img, depth, stack, fov_deg=FOV), stack)
     assert hits == 0 and kernels
+
+
+def test_psf_time_is_shared_by_the_images_and_the_total_runs_from_the_call(monkeypatch):
+    ticks = iter(range(10, 100))
+    pipeline = importlib.import_module("vrtorch.rendering.pipeline")
+    monkeypatch.setattr(pipeline, "time", SimpleNamespace(perf_counter=lambda: float(next(ticks))))
+    img, depth = scene(B=2)
+    # Clock reads: the call 10, PSFs 11-12 (shared by 2 images), then each image's total: 13, 14.
+    reports = render(img, depth, [EYE, EYE], fov_deg=FOV, quality="draft").report
+    assert [(r.psf_seconds, r.total_seconds) for r in reports] == [(0.5, 3.0), (0.5, 4.0)]
+    # One optics: the call 15, PSFs 16-17, total at 18.
+    report = render(img, depth, EYE, fov_deg=FOV, quality="draft").report
+    assert (report.psf_seconds, report.total_seconds) == (1.0, 3.0)
+
+
+def test_one_ray_seed_for_the_batch_drawn_from_the_generator():
+    img, depth = scene(B=2)
+    draw = int(torch.randint(2 ** 62, (1,), generator=torch.Generator().manual_seed(4)))
+    seed = int(torch.randint(2 ** 31 - 1, (1,), generator=torch.Generator().manual_seed(draw)))
+    reports = render(img, depth, [EYE, EYE], fov_deg=FOV, quality="draft",
+                     generator=torch.Generator().manual_seed(4)).report
+    assert [r.plan.psf_request.seed for r in reports] == [seed, seed]
+    assert [r.plan.psf_request.seed for r in render(img, depth, [EYE, EYE], fov_deg=FOV,
+                                                     quality="draft").report] == [0, 0]
