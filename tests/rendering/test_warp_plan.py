@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from vrtorch import Wavefront
-from vrtorch.rendering.warp import WarpPlan, WarpReport, plan_warp
+from vrtorch.rendering.settings import DEFAULT_MEMORY_BYTES
+from vrtorch.rendering.warp import WarpPlan, WarpReport, plan_warp, render_warp
 
 PLAN = WarpPlan(shape=(1, 3, 20, 30), dtype="float32", device="cpu", pixel_arcmin=2.5, accommodation=0.5,
                 pupil_mm=4.0, channels="rgb", chromatic=True, samples=4096, rays=4096, replicates=4,
@@ -72,3 +73,18 @@ def test_largest_move_is_the_defocus_disk_radius_of_the_nearest_content():
     assert plan.tolerance_d == pytest.approx(1.0 * pitch / 4.0, rel=1e-12)  # one blur pixel
     assert plan.rays == 4 * 256 and plan.groups == 1 and plan.replicates == 4 and plan.samples == 1024
     assert plan.accommodation == 0.25 and plan.pupil_mm == 4.0 and plan.seed == 0
+
+
+def test_render_warp_defaults_and_arguments_reach_the_plan():
+    eye = Wavefront.from_zernike({(2, 0): 0.2}, pupil_mm=4.0)
+    img = torch.rand(1, 1, 6, 8, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    depth = torch.full((1, 1, 6, 8), 1.0, dtype=torch.float64)
+    plan = render_warp(img, depth, eye, fov_deg=2.0).report.plan
+    assert (plan.samples, plan.replicates, plan.seed, plan.memory_bytes, plan.accommodation, plan.pupil_mm,
+            plan.channels) == (4096, 4, 0, DEFAULT_MEMORY_BYTES, 0.0, 4.0, "mono")
+    given = render_warp(img, depth, eye, fov_deg=2.0, accommodation=0.5, pupil_mm=3.0, samples=64,
+                        replicates=2, seed=3, memory_bytes=1 << 20).report.plan
+    assert (given.samples, given.replicates, given.seed, given.memory_bytes, given.accommodation,
+            given.pupil_mm) == (64, 2, 3, 1 << 20, 0.5, 3.0)
+    assert plan_warp(img, depth, eye, fov_deg=2.0, samples=64, replicates=2, seed=3, accommodation=0.5,
+                     pupil_mm=3.0, memory_bytes=1 << 20) == given
