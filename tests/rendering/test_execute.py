@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from vrtorch import ArgumentError, ShapeError, Wavefront, execute, plan_render, psf_stack
-from vrtorch.rendering.convolve import fast_size
+from vrtorch.rendering.convolve import fast_size, fft_shape
 from vrtorch.rendering.inputs import pixel_arcmin_for
 
 execute_module = importlib.import_module("vrtorch.rendering.execute")  # the package exports the function
@@ -117,3 +117,17 @@ def test_coverage_is_noted_below_98_percent_only_and_kernels_take_the_images_dty
         assert report.min_coverage == energy and bool(report.notes) == noted
     single = {k: v.float() for k, v in scaled_deltas(plan, 0.5).items()}
     torch.testing.assert_close(execute(plan, img, depth, single).image, img, rtol=1e-12, atol=0)
+
+
+def test_coarse_grid_fft_sizes_are_reported_for_crops_off_the_corner():
+    img, _ = scene(H=100)
+    prox = torch.linspace(0.3, 2.0, 100, dtype=torch.float64)[:, None].expand(100, 32)
+    depth = (1 / prox).expand(1, 1, 100, 32).contiguous()  # a ramp down the rows: layers one below another
+    plan = plan_render(img, depth, EYE, fov_deg=FOV, quality="draft", layer_spacing=0.25)
+    assert plan.occlusion == (False,)  # coarse grid from radius 32 (draft)
+    wide = {k: torch.full((3, 65, 65), 1 / 65 ** 2, dtype=torch.float64) for k in scaled_deltas(plan, 1.0)}
+    report = execute(plan, img, depth, wide).report
+    assert any(box[0] > 0 for lr in report.layers for box in lr.boxes)
+    for lr in report.layers:
+        assert lr.path == "fft/2"
+        assert lr.fft_shapes == [fft_shape(y1 - y0, x1 - x0, 32, 2) for y0, y1, x0, x1 in lr.boxes]

@@ -65,8 +65,10 @@ def test_live_coefficients_give_the_same_render_through_the_render_pupil():
     c = Wavefront.from_zernike({(2, 0): 0.3, (3, 1): 0.1}, pupil_mm=4.0).coefficients
     kw = dict(fov_deg=FOV, quality="draft", pupil_mm=3.0)
     plain = render(img, depth.float(), Wavefront(c.clone(), pupil_mm=4.0), **kw).image
-    live = render(img, depth.float(), Wavefront(c.clone().requires_grad_(), pupil_mm=4.0), **kw).image
-    assert live.requires_grad and torch.equal(live.detach(), plain)
+    live = render(img, depth.float(), Wavefront(c.clone().requires_grad_(), pupil_mm=4.0), **kw)
+    assert live.image.requires_grad and torch.equal(live.image.detach(), plain)
+    n = len(live.report.plan.layers)
+    assert live.report.psf_slices == (0, n) and not live.report.psf_cached
 
 
 def test_plan_psfs_counts_no_cache_hits_without_a_cache():
