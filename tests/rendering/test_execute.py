@@ -60,6 +60,8 @@ def test_each_stage_reports_its_own_time(monkeypatch):
     # Clock reads: start 10, layering 11-12, convolution 13-14, compositing 15-16, total at 17.
     assert (report.layer_seconds, report.convolve_seconds, report.composite_seconds,
             report.total_seconds) == (1.0, 1.0, 1.0, 7.0)
+    empty = plan_render(img[:0], depth[:0], EYE, fov_deg=FOV)
+    assert execute(empty, img[:0], depth[:0], {}).report.total_seconds == 1.0  # clock reads 18, 19
 
 
 def test_the_report_lists_each_layers_crops_near_first():
