@@ -192,3 +192,15 @@ def test_the_wave_method_is_psf_stacks():
                            method="wave").image
     want = psf_stack(EYE, [1.0], pixel_arcmin_for(FOV, 10), method="wave").psf
     torch.testing.assert_close(got, scattered(img, [torch.ones_like(depth)], want, 8, 10), rtol=0, atol=1e-12)
+
+
+def test_a_float64_depth_map_is_read_in_the_images_dtype():
+    """1 / z = 0.75 - 1e-9 D is level 1 of 0.5 D steps in float64 but 0.75, a tie rounded to
+    level 2, in float32: a float32 image renders as with the float32 copy of its depth map."""
+    img = image(C=1).float()
+    depth = torch.full((1, 1, H, W), 1 / (0.75 - 1e-9), dtype=torch.float64)
+    kw = dict(fov_deg=FOV, quality="draft", proximity_step=0.5)
+    assert torch.equal(render_reference(img, depth, EYE, **kw).image,
+                       render_reference(img, depth.float(), EYE, **kw).image)
+    assert not torch.equal(render_reference(img, depth.float(), EYE, **kw).image,
+                           render_reference(img.double(), depth, EYE, **kw).image.float())
