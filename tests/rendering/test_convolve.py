@@ -199,3 +199,8 @@ def test_a_chunks_time_is_shared_by_area_and_every_path_reports_its_own(monkeypa
     # One chunk, one tick: 130 and 378 of its 508 channel-pixels.
     assert jobs[0].seconds == pytest.approx(130 / 508, rel=1e-12)
     assert jobs[2].seconds == pytest.approx(378 / 508, rel=1e-12)
+    # On a coarser grid: its chunk's tick, and one more to resize the result back.
+    wide = torch.ones(1, 81, 81, dtype=torch.float64) / 81 ** 2
+    (job,) = convolve_jobs([ConvJob(torch.rand(1, 90, 90, generator=g, dtype=torch.float64), wide, 2)],
+                           lowres_radius=10)
+    assert job.path == "fft/4" and job.seconds == 2.0
