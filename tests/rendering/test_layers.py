@@ -242,3 +242,12 @@ def test_occlusion_fill_with_nothing_hidden_is_the_layer_itself():
     premult, cover = occlusion_fill(colour, weight, torch.zeros(12, 14, dtype=torch.float64), 5)
     torch.testing.assert_close(premult, weight * colour, rtol=0, atol=0)
     assert cover is weight
+
+
+@pytest.mark.parametrize("soft", [True, False])
+def test_census_box_of_a_layer_in_the_first_row_and_column_only(soft):
+    t = torch.zeros(1, 1, 3, 4, dtype=torch.float64)
+    t[0, 0, 0, 0] = 5.0
+    ks, pixels, boxes = layer_census(t, soft)
+    assert ks == [0, 5] and pixels.tolist() == [[11.0, 1.0]]
+    assert boxes[0, 1].tolist() == [0, 1, 0, 1] and boxes[0, 0].tolist() == [0, 3, 0, 4]

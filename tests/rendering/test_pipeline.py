@@ -101,3 +101,9 @@ def test_one_ray_seed_for_the_batch_drawn_from_the_generator():
     assert [r.plan.psf_request.seed for r in reports] == [seed, seed]
     assert [r.plan.psf_request.seed for r in render(img, depth, [EYE, EYE], fov_deg=FOV,
                                                      quality="draft").report] == [0, 0]
+
+
+def test_a_float64_depth_map_is_read_in_the_images_dtype():
+    img, depth = scene()
+    kw = dict(fov_deg=FOV, quality="draft", layer_spacing=0.3)
+    assert torch.equal(render(img.float(), depth, EYE, **kw).image, render(img.float(), depth.float(), EYE, **kw).image)
