@@ -81,6 +81,7 @@ def test_layers_add_in_an_image_without_depth_jumps_and_images_stay_apart():
     one = job(full((2, 2), 0.25), full((2, 2), 0.5))
     two = job(full((3, 3), 0.5), full((3, 3), 0.75))
     three = job(full((H, W), 0.125), full((H, W), 2.0))
+    three.out[1, 0, 0] = -0.25  # an FFT lobe: no coverage
     out, cover = _composite([one, two, three],
                             [(1, 0, 0, (0, 2, 0, 2)), (1, 1, 1, (1, 4, 1, 4)), (0, 0, 0, (0, H, 0, W))],
                             [None, None], padded, 1, 1)
@@ -93,7 +94,9 @@ def test_layers_add_in_an_image_without_depth_jumps_and_images_stay_apart():
     torch.testing.assert_close(out[1, 0], want_c, rtol=0, atol=0)
     torch.testing.assert_close(cover[1, 0], want_a, rtol=0, atol=0)
     torch.testing.assert_close(out[0, 0], full((H, W), 0.125), rtol=0, atol=0)
-    torch.testing.assert_close(cover[0, 0], full((H, W), 1.0), rtol=0, atol=0)
+    want = full((H, W), 1.0)
+    want[0, 0] = 0.0
+    torch.testing.assert_close(cover[0, 0], want, rtol=0, atol=0)
 
 
 def test_negative_lobe_is_the_most_negative_value_in_image_units():
