@@ -61,19 +61,21 @@ def test_the_hide_zone_weighs_over_against_adding():
 def test_twins_add_on_the_union_of_their_boxes_before_going_over():
     a = 0.5
     far = job(full((H, W), a), full((H, W), 1.0))
-    lower = job(full((2, 3), 0.2), full((2, 3), 0.25))  # layer 1, rows 0-1, cols 0-2
+    lower = job(full((2, 3), 0.2), full((2, 3), 0.75))  # layer 1, rows 0-1, cols 0-2
     upper = job(full((3, 2), 0.4), full((3, 2), 0.5))  # layer 2, rows 1-3, cols 2-3
     out, cover = _composite([far, lower, upper],
                             [(0, 0, 0, (0, H, 0, W)), (0, 1, 1, (0, 2, 0, 3)), (0, 1, 2, (1, 4, 2, 4))],
                             [full((H, W), 1.0)], frame(), 1, 1)
     alpha = torch.zeros(H, W, dtype=torch.float64)
     colour = torch.zeros(H, W, dtype=torch.float64)
-    alpha[0:2, 0:3] += 0.25
+    alpha[0:2, 0:3] += 0.75
     colour[0:2, 0:3] += 0.2
     alpha[1:4, 2:4] += 0.5
     colour[1:4, 2:4] += 0.4
-    torch.testing.assert_close(out[0, 0], colour + (1 - alpha) * a, rtol=0, atol=1e-15)
-    torch.testing.assert_close(cover[0, 0], alpha + (1 - alpha), rtol=0, atol=1e-15)
+    # Where the twins overlap (row 1, column 2) they sum to 1.25: as an occluder, at most all.
+    hidden = alpha.clamp(max=1)
+    torch.testing.assert_close(out[0, 0], colour + (1 - hidden) * a, rtol=0, atol=1e-15)
+    torch.testing.assert_close(cover[0, 0], alpha + (1 - hidden), rtol=0, atol=1e-15)
 
 
 def test_layers_add_in_an_image_without_depth_jumps_and_images_stay_apart():
