@@ -204,3 +204,16 @@ def test_a_chunks_time_is_shared_by_area_and_every_path_reports_its_own(monkeypa
     (job,) = convolve_jobs([ConvJob(torch.rand(1, 90, 90, generator=g, dtype=torch.float64), wide, 2)],
                            lowres_radius=10)
     assert job.path == "fft/4" and job.seconds == 2.0
+
+
+def test_the_budget_counts_the_half_spectrum_of_an_odd_fft_width(monkeypatch):
+    calls = []
+    chunk = convolve._fft_chunk
+    monkeypatch.setattr(convolve, "_fft_chunk", lambda jobs, *a: calls.append(len(jobs)) or chunk(jobs, *a))
+    g = torch.Generator().manual_seed(8)
+    kernel = asymmetric_kernel(9)
+    jobs = [ConvJob(torch.rand(1, 10, 11, generator=g, dtype=torch.float64), kernel, 0),
+            ConvJob(torch.rand(3, 10, 11, generator=g, dtype=torch.float64), kernel, 0)]
+    # A 14 x 15 FFT: 15 // 2 + 1 = 8 complex columns, so 4 channels fit 4 x 3 x 14 x 8 x 16 bytes.
+    convolve_jobs(jobs, memory_bytes=4 * 3 * 14 * 8 * 16)
+    assert calls == [2]
