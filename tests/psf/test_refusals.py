@@ -1,0 +1,132 @@
+"""What psf_stack says when it refuses: the whole message a user reads, for each
+cause (the eye's coefficients, the defocus range up, down or both ways, too many
+rays, too many depths, one depth too large), with the numbers worked out by hand."""
+import re
+
+import pytest
+
+from vrtorch import Wavefront, psf_stack
+from vrtorch.errors import ArgumentError
+from vrtorch.psf.build import PSFTooWideError, _round3
+from vrtorch.psf.memory import default_memory_limit, format_bytes
+
+SPHERICAL = Wavefront.from_zernike({(4, 0): 0.1}, pupil_mm=6.0)
+# A pure defocus is a closed-form disk; coma makes psf_stack trace rays.
+COMA = Wavefront.from_zernike({(2, 0): 0.6, (3, 1): 0.1}, pupil_mm=4.0)
+HEAD = "PSF too wide: it needs {} px across (at most 2047) at pixel_arcmin={}: "
+
+
+def too_wide(eye, proximities, **kwargs):
+    with pytest.raises(PSFTooWideError) as info:
+        psf_stack(eye, proximities, rays=1000, **kwargs)
+    return str(info.value), info.value.min_pixel_arcmin
+
+
+@pytest.mark.parametrize("eye,method,message,finest", [
+    # 999 µm of defocus over 6 mm: rays 8045 arcmin out; 8045 / (1023 - 1) px -> 7.88.
+    (Wavefront.from_zernike({(2, 0): 999.0, (3, 1): 5.0}, pupil_mm=6.0), "rays",
+     HEAD.format(16093, 1) + "the eye's coefficients alone spread rays 8045 arcmin from the centre "
+     "(largest: Z2_0 = 999 µm over the 6 mm pupil); use a coarser pixel_arcmin (at least 7.88 fits)", 7.88),
+    # Waves keep 10 lambda / p = 3.2 arcmin more, but 5608 / (1023 - 2) is larger still.
+    (Wavefront.from_zernike({(2, -2): -999.0}, pupil_mm=6.0), "wave",
+     HEAD.format(11225, 1) + "the eye's coefficients alone spread rays 5608 arcmin from the centre "
+     "(largest: Z2_-2 = -999 µm over the 6 mm pupil); use a coarser pixel_arcmin (at least 5.5 fits)", 5.5),
+])
+def test_too_wide_blames_the_largest_coefficient(eye, method, message, finest):
+    assert too_wide(eye, [0.0], pixel_arcmin=1.0, method=method) == (message, finest)
+
+
+@pytest.mark.parametrize("proximities,accommodation,cause,finest", [
+    # 20 D over 6 mm: a disk of radius 60 mrad = 206 arcmin (spherical aberration pulls
+    # it to 203); 1023 px of 0.1 arcmin hold 10.2 D; 203.2 / 1022 -> 0.199.
+    ([0.0, 20.0], 0.0, "proximities 0..20 D (objects at 0.05 m) at accommodation 0 D defocus rays up to "
+     "203.2 arcmin from the centre; at this pitch proximities up to 10.2 D (objects beyond 0.098 m) fit",
+     0.199),
+    ([0.0, 40.0], 20.0, "proximities 0..40 D (objects at 0.025 m) at accommodation 20 D defocus rays up to "
+     "209.3 arcmin from the centre; at this pitch proximities 10.4..30.2 D fit", 0.205),
+    ([0.0, 1.0], 20.0, "proximities 0..1 D (objects at 1 m) at accommodation 20 D defocus rays up to "
+     "209.3 arcmin from the centre; at this pitch proximities down to 10.4 D fit", 0.205),
+    ([-20.0, 0.0], 0.0, "proximities -20..0 D at accommodation 0 D defocus rays up to "
+     "209.3 arcmin from the centre; at this pitch proximities down to -9.61 D fit", 0.205),
+], ids=["up", "both-ways", "down", "beyond-infinity"])
+def test_too_wide_blames_the_defocus_range_with_what_fits(proximities, accommodation, cause, finest):
+    width = 4067 if proximities[1] == 20.0 else 4191
+    message = (HEAD.format(width, 0.1) + cause +
+               f"; use a coarser pixel_arcmin (at least {finest:g} fits)")
+    assert too_wide(SPHERICAL, proximities, pixel_arcmin=0.1, accommodation=accommodation) == (message, finest)
+
+
+def test_too_wide_wave_pitch_adds_the_diffraction_margin():
+    """3 mm pupil: 10 lambda / p = 1.85 mrad = 6.36 arcmin of margin; (96.98 + 6.36) / 1023
+    = 0.101 arcmin rounds up to 0.102 (the rays' 96.98 / 1022 would say 0.0949)."""
+    eye = Wavefront.from_zernike({(4, 0): 0.1}, pupil_mm=3.0)
+    message, finest = too_wide(eye, [0.0, 20.0], pixel_arcmin=0.1, method="wave")
+    assert message == (HEAD.format(2069, 0.1) + "proximities 0..20 D (objects at 0.05 m) at accommodation "
+                       "0 D defocus rays up to 96.98 arcmin from the centre; at this pitch proximities up "
+                       "to 19.7 D (objects beyond 0.0508 m) fit; use a coarser pixel_arcmin (at least 0.102 fits)")
+    assert finest == 0.102
+
+
+@pytest.mark.parametrize("value,up,want", [
+    (0.10102, True, 0.102), (0.10102, False, 0.101), (-0.10102, True, -0.101), (-0.10102, False, -0.102),
+    (123456.0, True, 124000.0), (0.0015, True, 0.0015), (0.0, True, 0.0), (float("inf"), False, float("inf")),
+])
+def test_round3_rounds_to_three_figures_in_the_asked_direction(value, up, want):
+    assert _round3(value, up=up) == want
+
+
+def refusal(**kwargs):
+    with pytest.raises(ArgumentError) as info:
+        psf_stack(COMA, **kwargs)
+    return str(info.value)
+
+
+MEMORY_HEAD = "psf_stack: expected to need {} of memory, more than the limit of {} (memory_limit_bytes): "
+
+
+def test_memory_refusal_names_the_rays_that_fit():
+    """Drawing rays holds 96 bytes each (16 of samples, 80 while drawn): 10^9 rays
+    (31,622^2 as stratified) need 96 GB; 10^9 / 96 = 10,416,666 fit in 1 GB."""
+    assert refusal(proximities=[0.0, 1.0], pixel_arcmin=1.0, rays=10**9, memory_limit_bytes=1e9) == (
+        MEMORY_HEAD.format("96 GB", "1 GB") + "rays: 1,000,000,000 requested; at most 10,416,666 fit")
+
+
+def test_memory_refusal_splits_rays_among_wavelengths():
+    """Two wavelengths: 5 10^8 rays each (22,361^2 stratified), drawn at 16 + 40 bytes
+    a ray: 56 GB. What fits is set by the splat: 80 bytes a ray, a scatter step of
+    2^20 x 320 bytes and four 32^2-pixel histograms a slice: 2 x 8,304,057 rays."""
+    assert refusal(proximities=[0.0, 1.0], pixel_arcmin=1.0, rays=10**9, wavelengths_nm=[500.0, 600.0],
+                   memory_limit_bytes=1e9) == (
+        MEMORY_HEAD.format("56 GB", "1 GB") + "rays: 1,000,000,000 requested (500,014,321 per wavelength "
+        "x 2); at most 16,608,114 fit")
+
+
+def test_memory_refusal_names_the_depths_that_fit():
+    """25 x 25 px slices of 961 rays: four 26^2 histograms, three more slices' worth
+    of sums and three of output, float64: 8 (7 x 676 + 3 x 625) = 52,856 bytes a
+    depth; 10^5 depths need 5.29 GB, 18,919 fit in 1 GB."""
+    assert refusal(proximities=[0.0] * 100_000, pixel_arcmin=1.0, rays=1000, memory_limit_bytes=1e9) == (
+        MEMORY_HEAD.format("5.29 GB", "1 GB") + "proximities: 100,000 depths x 1 wavelength(s) of 25 x 25 px; "
+        "at most 18,919 depths fit")
+
+
+@pytest.mark.parametrize("method,needs,one,grid", [
+    # 1029 px: 8 (7 x 1030^2 + 3 x 1029^2) = 84.8 MB a depth.
+    ("rays", "170 MB", "84.8 MB", "1029 x 1029 px"),
+    ("wave", "91.6 MB", "77.6 MB", "a 295 x 295 pupil grid"),
+])
+def test_memory_refusal_when_one_depth_does_not_fit(method, needs, one, grid):
+    assert refusal(proximities=[0.0, 8.0], pixel_arcmin=0.1, rays=1000, method=method,
+                   memory_limit_bytes=1e7) == (
+        MEMORY_HEAD.format(needs, "10 MB") + f"one depth alone needs {one} ({grid} at pixel_arcmin=0.1); "
+        "use a coarser pixel_arcmin, a smaller pupil or less defocus")
+
+
+def test_memory_refusal_at_the_default_limit_says_how_to_change_it():
+    limit = default_memory_limit()
+    message = refusal(proximities=[0.0, 1.0], pixel_arcmin=1.0, rays=10**13)
+    assert message == (
+        f"psf_stack: expected to need 960 TB of memory, more than the limit of {format_bytes(limit)} (the "
+        "default, half the physical memory; memory_limit_bytes or --memory-gb changes it): rays: "
+        f"10,000,000,000,000 requested; at most {int(limit // 96):,} fit")
+    assert re.search(r"at most [\d,]+ fit$", message)
