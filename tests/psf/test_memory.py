@@ -105,3 +105,54 @@ def test_psf_stack_refuses_over_the_limit_before_allocating(method, kwargs, matc
 def test_format_bytes():
     assert [format_bytes(n) for n in (512, 2e3, 3.456e6, 1.2e9, 5e12)] == [
         "512 B", "2 kB", "3.46 MB", "1.2 GB", "5 TB"]
+
+
+# Each phase of the estimate in turn the largest, its bytes worked out by hand from the
+# shapes (float64: 8 bytes; float32: 4; rays are drawn in float64 whatever the dtype).
+# Rays: sampling 16 N + 80 n or 48 N; tracing 6 it N + (30 + 30 order) it min(N, 2^16);
+# splatting ((4 + sc) it + 8) N + 4 S (size + 1)^2 it + 320 min(N D, 2^20); output
+# 4 S (size + 1)^2 it + 3 S (size + 1)^2 it + 3 D C size^2 it (N = n L, S = D L).
+@pytest.mark.parametrize("kw,bytes_", [
+    (dict(depths=1, wavelengths=1, channels=1, size=3, rays=10**8), 96 * 10**8),  # drawing: 16 + 80 a ray
+    (dict(depths=1, wavelengths=3, channels=1, size=3, rays=10**8, dtype=torch.float32),
+     48 * 3 * 10**8),  # drawing: three copies of 16 bytes a sample
+    (dict(depths=1, wavelengths=1, channels=1, size=3, rays=2 * 65536, max_order=6),
+     48 * 2 * 65536 + (30 + 30 * 6) * 8 * 65536),  # tracing: one gradient chunk
+    (dict(depths=512, wavelengths=1, channels=1, size=3, rays=4096, stiles_crawford=True),
+     (5 * 8 + 8) * 4096 + 4 * 512 * 16 * 8 + 320 * 2**20),  # splatting: one scatter step
+    (dict(depths=512, wavelengths=1, channels=1, size=3, rays=4096),
+     (4 * 8 + 8) * 4096 + 4 * 512 * 16 * 8 + 320 * 2**20),
+    (dict(depths=2, wavelengths=2, channels=3, size=101, rays=100),
+     (4 + 3) * 4 * 102**2 * 8 + 3 * 2 * 3 * 101**2 * 8),  # output: histograms, sums, slices
+], ids=["rays-drawing", "rays-drawing-float32", "rays-tracing", "rays-splatting-apodised",
+        "rays-splatting", "rays-output"])
+def test_ray_estimate_by_hand(kw, bytes_):
+    assert psf_stack_bytes(method="rays", **kw) == bytes_
+
+
+# Waves (n pupil samples, m = size x oversample, it = 8): grids 10 n^2 it; evaluating
+# W adds (20 + 12 order) min(n^2, 2^16) it; the transform holds the grids, two m x n
+# complex matrices (4 m n it), one chunk of slices (5 n^2 + 2 m n + 5 m^2) it each and
+# every slice's pixels; the output every slice twice and three copies of the stack.
+@pytest.mark.parametrize("kw,bytes_", [
+    (dict(depths=1, wavelengths=1, size=3, pupil_samples=300),
+     8 * (10 * 300**2 + (20 + 12 * 4) * 65536)),  # evaluating W
+    (dict(depths=1, wavelengths=1, size=3, pupil_samples=256, max_order=6),
+     8 * (10 * 256**2 + (20 + 12 * 6) * 256**2)),
+    (dict(depths=4, wavelengths=1, size=101, pupil_samples=64, oversample=2),
+     8 * (10 * 64**2 + 4 * 202 * 64 + 4 * (5 * 64**2 + 2 * 202 * 64 + 5 * 202**2) + 4 * 101**2)),
+    # Own windows: a chunk holds the depths of one width (two), the slices their own pixels.
+    (dict(depths=4, wavelengths=2, size=101, pupil_samples=64, oversample=2, windows=[101, 101, 51, 51]),
+     8 * (10 * 64**2 + 4 * 202 * 64 + 2 * (5 * 64**2 + 2 * 202 * 64 + 5 * 202**2)
+          + 2 * (2 * 101**2 + 2 * 51**2))),
+    # 2^28 // (16 (2 n^2 + 2 m n + m^2)) = 3 slices a chunk, fewer than the 8 depths.
+    (dict(depths=8, wavelengths=1, size=1023, pupil_samples=1024),
+     8 * (10 * 1024**2 + 4 * 1023 * 1024 + 3 * (5 * 1024**2 + 2 * 1023 * 1024 + 5 * 1023**2)
+          + 8 * 1023**2)),
+    # 200 depths of widths 1, 3, ..., 399 (one a chunk): the output is the largest phase.
+    (dict(depths=200, wavelengths=1, size=399, pupil_samples=64, windows=list(range(1, 400, 2))),
+     8 * (200 * (4 * 200**2 - 1) // 3 + 200 * 399**2 + 3 * 200 * 399**2)),
+], ids=["wave-evaluate", "wave-evaluate-order-6", "wave-transform", "wave-transform-own-windows",
+        "wave-transform-chunk-budget", "wave-output"])
+def test_wave_estimate_by_hand(kw, bytes_):
+    assert psf_stack_bytes(method="wave", channels=1, **kw) == bytes_
