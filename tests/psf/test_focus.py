@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from vrtorch import Wavefront, load_patient, patient_names, psf_stack, random_eye
+from vrtorch import PSFStack, Wavefront, load_patient, patient_names, psf_stack, random_eye
 from vrtorch.psf.stack import strehl_ratio
 from vrtorch.psf.summary import diffraction_limited, psf_summary, strehl_marechal
 
@@ -164,3 +164,66 @@ def test_marechal_per_channel_matches_wave_strehl_in_rgb():
     wave = strehl_ratio(st, diffraction_limited(st))
     assert torch.allclose(strehl_marechal(st, eye), wave, atol=0.015)
     assert float(wave[0, 2]) < float(wave[0, 1]) - 0.1  # blue is out of focus at the focus
+
+
+def test_marechal_closed_form_at_an_unrounded_wavelength_without_chromatic_shift():
+    """One wavelength (500.1 nm, not a float32 number), chromatic aberration off: at
+    the accommodated depth S = exp(-(2 pi sigma / lambda)^2), sigma the RMS of the
+    eye's own coma and spherical aberration; returned in the stack's dtype."""
+    eye = Wavefront.from_zernike({(3, 1): 0.03, (4, 0): 0.02}, pupil_mm=4.0)
+    kw = dict(accommodation=1.0, wavelengths_nm=[500.1], chromatic_aberration=False, rays=1000)
+    st = psf_stack(eye, [1.0], 1.0, **kw)
+    sigma = math.sqrt(0.03**2 + 0.02**2)
+    assert float(strehl_marechal(st, eye)) == pytest.approx(math.exp(-(2 * math.pi * sigma / 0.5001) ** 2),
+                                                            rel=1e-12)
+    st32 = psf_stack(Wavefront.from_zernike({(3, 1): 0.03, (4, 0): 0.02}, pupil_mm=4.0, dtype=torch.float32),
+                     [1.0], 1.0, **kw)
+    assert strehl_marechal(st32, eye).dtype == torch.float32
+
+
+def test_marechal_mixes_wavelengths_with_the_stacks_display():
+    """S_c = sum_l w_cl S_l / l^2 / sum_l w_cl / l^2, w the channel weights of the
+    display the stack was rendered for (not the default one)."""
+    from vrtorch.optics.chromatic import channel_weights
+
+    display = "Apple Studio Display"
+    eye = Wavefront.from_zernike({(4, 0): 0.03}, pupil_mm=3.0)
+    lam = [450.0, 550.0, 610.0]
+    st = psf_stack(eye, [0.0], 1.0, channels="rgb", wavelengths_nm=lam, display=display,
+                   chromatic_aberration=False, rays=1000)
+    s_l = np.exp(-(2 * math.pi * 0.03 / np.array(lam) * 1000) ** 2)  # no chromatic shift
+    w = channel_weights("rgb", lam, display) / np.square(lam)
+    want = (w * s_l).sum(axis=1) / w.sum(axis=1)
+    assert strehl_marechal(st, eye)[0].tolist() == pytest.approx(want.tolist(), rel=1e-12)
+    assert not np.allclose(want, (channel_weights("rgb", lam) / np.square(lam) * s_l).sum(axis=1)
+                           / (channel_weights("rgb", lam) / np.square(lam)).sum(axis=1), rtol=1e-6)
+
+
+@pytest.mark.parametrize("options", [dict(stiles_crawford=True), dict(oversample=3),
+                                     dict(channels="rgb", wavelengths_nm=[450.0, 610.0],
+                                          display="Apple Studio Display")],
+                         ids=["stiles-crawford", "oversample", "display"])
+def test_diffraction_limited_reference_keeps_the_stacks_pupil_sampling_and_display(options):
+    """The reference is the aberration-free pupil computed as the stack was: with its
+    apodisation, its oversampling and its display's weights, in its dtype."""
+    eye = Wavefront.from_zernike({(3, 1): 0.05}, pupil_mm=3.0, dtype=torch.float32)
+    st = psf_stack(eye, [0.0], 1.0, method="wave", **options)
+    ref = diffraction_limited(st)
+    truth = psf_stack(Wavefront.from_zernike({}, pupil_mm=3.0, dtype=torch.float32), [0.0], 1.0,
+                      method="wave", size=st.meta["windows"][0], chromatic_aberration=False, **options)
+    assert ref.psf.dtype == torch.float32
+    assert torch.allclose(ref.psf, truth.psf, atol=1e-7)
+    assert ref.meta["oversample"] == truth.meta["oversample"]
+    assert ref.meta["window_energy"] == truth.meta["window_energy"]
+
+
+def test_diffraction_limited_reference_of_a_stack_without_window_metadata():
+    """A stack from elsewhere (no meta["windows"]) is referenced at its full width."""
+    eye = Wavefront.from_zernike({(3, 1): 0.05}, pupil_mm=3.0)
+    st = psf_stack(eye, [0.0, 0.5], 1.0, method="wave", size=31)
+    meta = {k: v for k, v in st.meta.items() if k != "windows"}
+    ref = diffraction_limited(PSFStack(st.psf, st.proximities, st.pixel_arcmin, meta=meta))
+    assert ref.meta["windows"] == [31, 31]
+    truth = psf_stack(Wavefront.from_zernike({}, pupil_mm=3.0), [0.0], 1.0, method="wave", size=31,
+                      chromatic_aberration=False)
+    assert torch.allclose(ref.psf, truth.psf.expand(2, -1, -1, -1), atol=1e-12)

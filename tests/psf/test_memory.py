@@ -156,3 +156,48 @@ def test_ray_estimate_by_hand(kw, bytes_):
         "wave-transform-chunk-budget", "wave-output"])
 def test_wave_estimate_by_hand(kw, bytes_):
     assert psf_stack_bytes(method="wave", channels=1, **kw) == bytes_
+
+
+def test_default_memory_limit_is_half_the_physical_memory():
+    import os
+
+    from vrtorch.psf.memory import default_memory_limit
+
+    half = int(0.5 * os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    assert default_memory_limit() == default_memory_limit("cpu") == half
+    assert default_memory_limit(torch.device("cpu")) == half
+
+
+@pytest.mark.parametrize("page,pages,limit", [
+    (4096, 1000, 2_048_000),  # any report is used: half of it
+    (1, 1, 0),  # even a single byte (half of it rounds to 0)
+    (4096, 0, 8 * 10**9),  # nothing reported: 8 GB
+    (None, None, 8 * 10**9),  # not supported (ValueError): 8 GB
+], ids=["reported", "one-byte", "zero", "unsupported"])
+def test_default_memory_limit_on_what_the_platform_reports(monkeypatch, page, pages, limit):
+    from vrtorch.psf import memory
+
+    def sysconf(name):
+        if page is None:
+            raise ValueError(f"unrecognized configuration name {name!r}")
+        return {"SC_PAGE_SIZE": page, "SC_PHYS_PAGES": pages}[name]
+
+    monkeypatch.setattr(memory.os, "sysconf", sysconf)
+    assert memory.default_memory_limit() == limit
+
+
+def test_default_memory_limit_on_a_gpu_is_90_percent_of_its_memory(monkeypatch):
+    """Faked device properties: the limit is 90% of the CUDA device's own memory."""
+    from types import SimpleNamespace
+
+    from vrtorch.psf import memory
+
+    asked = []
+
+    def properties(device):
+        asked.append(device)
+        return SimpleNamespace(total_memory=80 * 10**9)
+
+    monkeypatch.setattr(memory.torch.cuda, "get_device_properties", properties)
+    assert memory.default_memory_limit("cuda:1") == 72 * 10**9
+    assert asked == [torch.device("cuda:1")]
