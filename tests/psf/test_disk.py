@@ -75,3 +75,24 @@ def test_camera_disk_has_the_circle_of_confusion_of_the_thin_lens():
     rms = float((p * (xx ** 2 + yy ** 2)).sum().sqrt())
     tent = 1 / 6  # the tent's own variance per axis, added to the disk's R^2 / 4
     assert rms == pytest.approx(math.sqrt(R_px ** 2 / 2 + 2 * tent), rel=1e-3)
+
+
+def test_piston_does_not_spoil_a_pure_defocus():
+    eye = Wavefront.from_zernike({(0, 0): 0.3, (2, 0): 0.5}, pupil_mm=4.0)
+    assert is_pure_defocus(eye)
+    assert not is_pure_defocus(Wavefront.from_zernike({(0, 0): 0.3, (2, 2): 0.5}, pupil_mm=4.0))
+
+
+def test_disk_psfs_windows_and_the_energy_they_hold():
+    """A 4 mm pupil at 1 D is a disk of 2 mrad radius: 4 px at 0.5 mrad. In a 1 px
+    window the centre pixel's tent (its square of +-1 px lies inside the disk)
+    holds 1 of the disk's pi R^2 = 16 pi; an 11 px window holds all of it. Each
+    slice sums to 1 over its own window and is zero outside it."""
+    eye = Wavefront.from_zernike({}, pupil_mm=4.0)
+    defocus = torch.tensor([[1.0], [1.0], [1.0]], dtype=torch.float64)
+    psf, energy = disk_psfs(eye, defocus, 11, 0.5, windows=[1, 11, 11])
+    assert float(energy[0, 0]) == pytest.approx(1 / (16 * math.pi), rel=1e-12)
+    assert float(energy[1, 0]) == pytest.approx(1.0, abs=1e-12)  # the whole disk
+    assert psf[0, 0].tolist() == torch.nn.functional.pad(torch.ones(1, 1, dtype=torch.float64), (5,) * 4).tolist()
+    assert torch.allclose(psf[1], disk_tent_psf(torch.tensor([4.0], dtype=torch.float64), 11) / (16 * math.pi))
+    assert torch.equal(psf[1], psf[2])

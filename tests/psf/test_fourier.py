@@ -124,3 +124,77 @@ def test_window_energy_counts_the_apodised_pupil(stiles_crawford):
     st = psf_stack(Wavefront.from_zernike({}, pupil_mm=6.0), [0.0], 0.1, method="wave",
                    size=101, stiles_crawford=stiles_crawford)
     assert 0.98 < st.meta["window_energy"][0] <= 1.0
+
+
+@pytest.mark.parametrize("pixel_arcmin, size", [(0.25, 81), (0.5, 61), (1.0, 41)])
+def test_wave_peak_pixel_holds_the_airy_peak_energy(pixel_arcmin, size):
+    """The centre pixel's share of the pupil's energy (its value times the window's
+    energy) against the truth's, to 1e-3: the filter's bound (2e-4) and the rim's
+    blur (measured 0.8-3.6e-4). The peak scales as (pitch / lambda)^2: a 0.1 %
+    error in the wavelength moves it by 2e-3."""
+    truth = airy_pixels(PUPIL_MM, WAVELENGTH_NM, pixel_arcmin * ARCMIN_RAD, size)
+    st = psf_stack(Wavefront.from_zernike({}, pupil_mm=PUPIL_MM), [0.0], pixel_arcmin,
+                   method="wave", size=size)
+    c = size // 2
+    peak = float(st.psf[0, 0, c, c]) * st.meta["window_energy"][0]
+    assert peak == pytest.approx(float(truth[c, c]), rel=1e-3)
+
+
+def test_wave_tilt_of_a_small_pupil_moves_the_psf_by_its_slope():
+    """1.5 mm pupil (radius under 1 mm): c_1^1 = 0.2 µm tilts rays by 2c/r = 0.533 mrad
+    along +x; the wave PSF's centroid follows to 1 %."""
+    c, r = 0.2, 0.75
+    st = psf_stack(Wavefront.from_zernike({(1, 1): c}, pupil_mm=2 * r), [0.0], 0.5, method="wave", size=61)
+    m = st.moments()
+    assert float(m["x"][0, 0]) == pytest.approx(2 * c / r * 1e-3 / ARCMIN_RAD, rel=0.01)
+    assert abs(float(m["y"][0, 0])) < 1e-6
+
+
+def test_wave_psfs_defaults_and_chunks():
+    """No apodisation unless asked; slices computed one at a time (a memory budget
+    of one byte) are the ones computed together."""
+    from vrtorch.psf.fourier import wave_psfs
+
+    eye = Wavefront.from_zernike({(3, 1): 0.1}, pupil_mm=PUPIL_MM)
+    pitch = 1.0 * ARCMIN_RAD
+    grid = wave_sampling(PUPIL_MM, WAVELENGTH_NM, pitch, 21, 0.01)
+    defocus = torch.tensor([0.0, 0.5, 1.0], dtype=torch.float64)
+    lam = torch.full((3,), WAVELENGTH_NM, dtype=torch.float64)
+    psf, energy = wave_psfs(eye, defocus, lam, 21, pitch, grid)
+    plain, plain_energy = wave_psfs(eye, defocus, lam, 21, pitch, grid, stiles_crawford=False)
+    assert torch.equal(psf, plain) and torch.equal(energy, plain_energy)
+    apodised, _ = wave_psfs(eye, defocus, lam, 21, pitch, grid, stiles_crawford=True)
+    assert not torch.allclose(psf, apodised, atol=1e-4)
+    one, one_energy = wave_psfs(eye, defocus, lam, 21, pitch, grid, memory_bytes=1)
+    assert torch.allclose(one, psf, rtol=0, atol=1e-14) and torch.allclose(one_energy, energy, rtol=1e-13)
+
+
+# 3 mm, 555 nm (lambda / p = 1.85e-4 rad), 1 arcmin pixels (2.909e-4 rad): band
+# p pitch / lambda = 1.572, Nyquist oversampling ceil(3.14) = 4. Pupil cells: the
+# largest of 64, p period / lambda with period 1.25 max(size pitch, 2 angle + 8 lambda / p),
+# and the rim's sqrt(RIM_CONSTANT size pitch p / (lambda RIM_TOLERANCE)).
+@pytest.mark.parametrize("size,angle,n", [
+    (3, 0.0, 64),  # period 10 cells, rim 34.3: the floor
+    (41, 0.0, 127),  # period 80.6 cells, rim 126.8
+    (41, 0.02, 281),  # period 1.25 (0.04 + 0.00148) p / lambda = 280.3 cells
+])
+def test_wave_sampling_pupil_cells_by_hand(size, angle, n):
+    grid = wave_sampling(PUPIL_MM, WAVELENGTH_NM, ARCMIN_RAD, size, angle)
+    assert (grid.oversample, grid.pupil_samples) == (4, n)
+
+
+@pytest.mark.parametrize("band_px", [0.01, 0.4, 1.0, 2.2])
+def test_wave_sampling_takes_the_smallest_margin_that_meets_the_tolerance(band_px):
+    """At least one pixel of margin; one fewer would miss PIXEL_TOLERANCE. A band of
+    0.01 (pixels far below lambda / p) needs only the one."""
+    from vrtorch.psf.fourier import _band, _bound, _fit
+
+    pitch = band_px * WAVELENGTH_NM * 1e-6 / PUPIL_MM
+    grid = wave_sampling(PUPIL_MM, WAVELENGTH_NM, pitch, 31, 0.0)
+    f, mtf, weight = _band(band_px)
+    assert grid.margin >= 1 and grid.pixel_error <= PIXEL_TOLERANCE
+    if band_px == 0.01:
+        assert grid.margin == 1
+    else:
+        fewer = _bound(f, mtf, grid.oversample, _fit(f, weight, grid.oversample, grid.margin - 1))
+        assert grid.margin == 1 or fewer > PIXEL_TOLERANCE
