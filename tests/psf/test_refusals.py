@@ -130,3 +130,90 @@ def test_memory_refusal_at_the_default_limit_says_how_to_change_it():
         "default, half the physical memory; memory_limit_bytes or --memory-gb changes it): rays: "
         f"10,000,000,000,000 requested; at most {int(limit // 96):,} fit")
     assert re.search(r"at most [\d,]+ fit$", message)
+
+
+@pytest.mark.parametrize("coefficients,pupil_mm,pixel_arcmin,method,message", [
+    # Piston is never to blame; the largest other term is (here a 900 µm tilt).
+    ({(0, 0): 999.0, (1, 1): 900.0, (2, 0): 5.0}, 6.0, 1.0, "rays",
+     HEAD.format(4209, 1) + "the eye's coefficients alone spread rays 2102 arcmin from the centre (largest: "
+     "Z1_1 = 900 µm over the 6 mm pupil); use a coarser pixel_arcmin (at least 2.06 fits)"),
+    # A 1 µm coefficient is blamed too; the spread is in arcmin at any pitch (57.85 px x 0.001).
+    ({(2, 0): 1.0, (3, 1): 0.5}, 2.0, 0.001, "rays",
+     HEAD.format(115703, 0.001) + "the eye's coefficients alone spread rays 57.85 arcmin from the centre "
+     "(largest: Z2_0 = 1 µm over the 2 mm pupil); use a coarser pixel_arcmin (at least 0.0567 fits)"),
+    # Waves: 5575 / (1023 - 2) = 5.460 rounds up to 5.46 (5575 / 1020 would give 5.47).
+    ({(2, -2): -993.0}, 6.0, 1.0, "wave",
+     HEAD.format(11157, 1) + "the eye's coefficients alone spread rays 5575 arcmin from the centre "
+     "(largest: Z2_-2 = -993 µm over the 6 mm pupil); use a coarser pixel_arcmin (at least 5.46 fits)"),
+], ids=["not-piston", "one-micron", "wave-finest"])
+def test_too_wide_names_the_culprit_term(coefficients, pupil_mm, pixel_arcmin, method, message):
+    eye = Wavefront.from_zernike(coefficients, pupil_mm=pupil_mm)
+    assert too_wide(eye, [0.0], pixel_arcmin=pixel_arcmin, method=method)[0] == message
+
+
+@pytest.mark.parametrize("proximities,accommodation,pixel_arcmin,width,cause,finest", [
+    # At 0.005 arcmin only |P| <= 0.697 D fits: below 1 D, so no "objects beyond".
+    ([0.0, 0.9], 0.0, 0.005, 2701, "proximities 0..0.9 D (objects at 1.11 m) at accommodation 0 D defocus rays "
+     "up to 6.742 arcmin from the centre; at this pitch proximities up to 0.697 D (objects beyond 1.43 m) fit",
+     "0.0066"),
+    # Both proximities beyond what fits, on the same side: only the upper edge is named.
+    ([0.9, 1.0], 0.0, 0.005, 3045, "proximities 0.9..1 D (objects at 1 m) at accommodation 0 D defocus rays "
+     "up to 7.603 arcmin from the centre; at this pitch proximities up to 0.697 D (objects beyond 1.43 m) fit",
+     "0.00744"),
+    # A flat eye at 0.0001 arcmin: only |P - A| <= 0.0099 D fits, so proximities down to 20 D.
+    ([0.0, 1.0], 20.0, 0.0001, 4125301, "proximities 0..1 D (objects at 1 m) at accommodation 20 D defocus rays "
+     "up to 206.3 arcmin from the centre; at this pitch proximities down to 20 D fit", "0.202"),
+], ids=["under-one-diopter", "both-beyond", "narrow-band"])
+def test_too_wide_edges_of_the_range_that_fits(proximities, accommodation, pixel_arcmin, width, cause, finest):
+    eye = SPHERICAL if pixel_arcmin == 0.005 else Wavefront.from_zernike({}, pupil_mm=6.0)
+    message = (HEAD.format(width, pixel_arcmin) + cause +
+               f"; use a coarser pixel_arcmin (at least {finest} fits)")
+    assert too_wide(eye, proximities, pixel_arcmin=pixel_arcmin, accommodation=accommodation)[0] == message
+
+
+def test_too_wide_counts_the_chromatic_defocus_of_every_wavelength():
+    """450-650 nm: the blue end adds about 1 D to the near side (207.4 against 203.2
+    arcmin at 555 nm alone), so less fits (9.8 against 10.2 D)."""
+    message, finest = too_wide(SPHERICAL, [0.0, 20.0], pixel_arcmin=0.1, wavelengths_nm=[450.0, 555.0, 650.0])
+    assert message == (HEAD.format(4151, 0.1) + "proximities 0..20 D (objects at 0.05 m) at accommodation 0 D "
+                       "defocus rays up to 207.4 arcmin from the centre; at this pitch proximities up to 9.8 D "
+                       "(objects beyond 0.102 m) fit; use a coarser pixel_arcmin (at least 0.203 fits)")
+    assert finest == 0.203
+
+
+def test_memory_refusal_at_exactly_the_limit():
+    """Drawing takes 96 bytes a ray: a limit of exactly 96 x 10^7 bytes holds exactly
+    10^7 rays (the limit itself still fits)."""
+    assert refusal(proximities=[0.0, 1.0], pixel_arcmin=1.0, rays=10**9, memory_limit_bytes=96 * 10**7).endswith(
+        "rays: 1,000,000,000 requested; at most 10,000,000 fit")
+
+
+def test_memory_refusal_when_a_single_ray_or_depth_just_fits():
+    """A limit of exactly what one ray (or one depth) needs: that one fits."""
+    from vrtorch.psf.memory import psf_stack_bytes
+
+    # Order 8: tracing one ray holds 48 + 270 x 8 = 2208 bytes, two 4416, more than the
+    # 2616 of a 5 x 5 stack's histograms and output, which one ray needs.
+    eye = Wavefront.from_zernike({(2, 0): 0.01, (8, 0): 1e-4}, pupil_mm=1.0)
+    size = psf_stack(eye, [0.0], 5.0, rays=1000).size
+    kw = dict(method="rays", depths=1, wavelengths=1, channels=1, size=size, max_order=8)
+    assert (size, psf_stack_bytes(rays=1, **kw), psf_stack_bytes(rays=2, **kw)) == (5, 2616, 4416)
+    with pytest.raises(ArgumentError, match=r"rays: 1,000 requested; at most 1 fit$"):
+        psf_stack(eye, [0.0], 5.0, rays=1000, memory_limit_bytes=2616)
+    # 1029 x 1029 px: one depth needs 84,822,584 bytes (8 (7 x 1030^2 + 3 x 1029^2)).
+    assert refusal(proximities=[0.0, 8.0], pixel_arcmin=0.1, rays=1000, memory_limit_bytes=84_822_584).endswith(
+        "proximities: 2 depths x 1 wavelength(s) of 1029 x 1029 px; at most 1 depths fit")
+
+
+def test_memory_refusal_on_a_gpu_names_its_default():
+    import torch
+
+    from vrtorch.psf.build import _too_much_memory
+
+    def need(depths=3, rays_=None):
+        return 10**9 * depths
+
+    err = _too_much_memory(need, 2.5e9, True, torch.device("cuda"), "wave", 3, 1, 101, 0, 256, 0.5)
+    assert str(err) == ("psf_stack: expected to need 3 GB of memory, more than the limit of 2.5 GB (the default, "
+                        "90% of the GPU; memory_limit_bytes or --memory-gb changes it): proximities: 3 depths x 1 "
+                        "wavelength(s) of 101 x 101 px; at most 2 depths fit")
