@@ -97,3 +97,100 @@ def test_bad_requests_are_clear_errors():
         request(crop_energy=1.5)
     with pytest.raises(ArgumentError, match="from_json"):
         PSFRequest.from_json('{"nope": 1}')
+
+
+CANONICAL = ('{"accommodation":0.0,"channels":"mono","chromatic_aberration":true,"coefficients_um":[0.0,0.1,0.0,'
+             '0.0,0.5],"crop_energy":null,"device":"cpu","display":"Typical CRT Brainard 1997","dtype":"float64",'
+             '"method":"rays","oversample":null,"pixel_arcmin":1.0,"proximities":[0.0,1.0],"pupil_mm":4.0,'
+             '"rays":1000000,"sampling":"stratified","seed":0,"size":null,"stiles_crawford":false,'
+             '"wavelength_nm":555.0,"wavelengths_nm":null}')
+
+
+def plain(**kw):
+    return PSFRequest(**{"coefficients_um": [0.0, 0.1, 0.0, 0.0, 0.5, 0.0], "pupil_mm": 4.0,
+                         "wavelength_nm": 555.0, "proximities": [0, 1], "pixel_arcmin": 1.0, **kw})
+
+
+def test_canonical_json_and_key_text():
+    """Sorted keys, no spaces, trailing zero coefficients dropped, integers as floats;
+    the key is the SHA-256 of {"request": ..., "vrtorch": version} written the same way."""
+    import hashlib
+
+    from vrtorch._version import __version__
+
+    r = plain()
+    assert r.to_json() == CANONICAL
+    text = '{"request":' + CANONICAL + ',"vrtorch":"' + __version__ + '"}'
+    assert r.key() == hashlib.sha256(text.encode()).hexdigest()
+    assert PSFRequest.from_json(CANONICAL) == r
+
+
+def test_key_names_the_device_type_only():
+    assert plain(device="cuda:0").key() == plain(device="cuda:1").key() == plain(device="cuda").key()
+    assert plain(device="cuda").key() != plain().key()
+
+
+def test_not_a_number_has_no_json_and_no_key():
+    r = plain(coefficients_um=[0.0, float("nan")])
+    with pytest.raises(ValueError, match="not JSON compliant"):
+        r.to_json()
+    with pytest.raises(ValueError, match="not JSON compliant"):
+        r.key()
+
+
+def test_fields_are_normalised_to_tuples_of_floats():
+    assert plain(coefficients_um=[0.0, 0.0]).coefficients_um == (0.0,)
+    assert plain(coefficients_um=[0.5, 0.0]).coefficients_um == (0.5,)
+    assert plain(coefficients_um=[0.0, 0.3]).coefficients_um == (0.0, 0.3)
+    r = plain(wavelengths_nm=[450, 650])
+    assert r.proximities == (0.0, 1.0) and r.wavelengths_nm == (450.0, 650.0)
+    assert all(type(v) is float for v in r.proximities + r.wavelengths_nm)
+
+
+@pytest.mark.parametrize("kw,message", [
+    (dict(method="magic"), "method: expected one of 'rays', 'wave', got 'magic'"),
+    (dict(channels="cmyk"), "channels: expected one of 'mono', 'rgb', got 'cmyk'"),
+    (dict(dtype="float16"), "dtype: expected one of 'float32', 'float64', got 'float16'"),
+    (dict(crop_energy=0.0), "crop_energy: expected a fraction in (0, 1] or None, got 0.0"),
+    (dict(crop_energy=1.5), "crop_energy: expected a fraction in (0, 1] or None, got 1.5"),
+])
+def test_bad_fields_name_themselves(kw, message):
+    with pytest.raises(ArgumentError) as info:
+        plain(**kw)
+    assert str(info.value) == message
+    assert plain(crop_energy=1.0).crop_energy == 1.0
+
+
+@pytest.mark.parametrize("text,message", [
+    ("[]", "PSFRequest.from_json: expected an object with keys from"),
+    ('{"magic": 1}', "PSFRequest.from_json: expected an object with keys from"),
+    ('{"coefficients_um": [0.1], "pupil_mm": 4.0, "wavelength_nm": 555.0, "proximities": [0.0]}',
+     "PSFRequest.from_json: expected the keys ['pixel_arcmin'] too"),
+])
+def test_from_json_refuses_what_is_not_a_request(text, message):
+    with pytest.raises(ArgumentError) as info:
+        PSFRequest.from_json(text)
+    assert str(info.value).startswith(message)
+
+
+def test_of_rescales_the_pupil_and_keeps_the_device_and_wavelength():
+    eye = Wavefront.from_zernike({(2, 0): 0.4, (4, 0): 0.05}, pupil_mm=4.0, wavelength_nm=840.0)
+    r = PSFRequest.of(eye, [0.0], 1.0, pupil_mm=3.0, device="cuda")
+    assert r.pupil_mm == 3.0 and r.device == "cuda"
+    assert r.coefficients_um == tuple(eye.rescale(3.0).coefficients.tolist())
+    wf = PSFRequest.of(eye, [0.0], 1.0).wavefront()
+    assert (wf.wavelength_nm, wf.dtype) == (840.0, torch.float64)
+
+
+def test_built_stack_carries_its_request_key():
+    r = request()
+    assert r.build().meta["request_key"] == r.key()
+
+
+@pytest.mark.parametrize("kw", [
+    dict(method="wave", rays=1000), dict(accommodation=1.0), dict(wavelengths_nm=[450.0, 650.0]),
+    dict(wavelengths_nm=[450.0, 650.0], chromatic_aberration=False), dict(size=31),
+], ids=["wave", "accommodation", "chromatic", "achromatic", "size"])
+def test_windows_are_the_ones_the_stack_gets(kw):
+    r = request(**kw)
+    assert r.windows() == r.build().meta["windows"]
