@@ -74,7 +74,7 @@ def test_summary_of_a_wave_stack_adds_the_strehl_ratio(eye):
     assert entry["strehl"] == strehl_ratio(st, diffraction_limited(st))[0].tolist()
 
 
-def _stack(psf_5x5, pixel_arcmin=0.5):
+def _stack(psf_5x5, pixel_arcmin=0.1):  # 0.1: not a float32 number
     return PSFStack(torch.tensor(psf_5x5, dtype=torch.float64)[None, None], torch.zeros(1), pixel_arcmin)
 
 
@@ -96,7 +96,7 @@ CROSS = [[0, 0, 0, 0, 0],
 def test_encircled_radius_of_a_hand_made_psf(energy, radius_px):
     r = encircled_radius(_stack(CROSS), energy)
     assert r.shape == (1, 1)
-    assert float(r) == pytest.approx(0.5 * radius_px, abs=1e-12)
+    assert float(r) == pytest.approx(0.1 * radius_px, rel=1e-15, abs=1e-15)
 
 
 def test_encircled_radius_is_about_the_centroid_in_x_and_y():
@@ -109,6 +109,20 @@ def test_encircled_radius_is_about_the_centroid_in_x_and_y():
     assert float(st.moments()["y"][0, 0]) == pytest.approx(0.5)
     assert float(encircled_radius(st, 0.75)) == pytest.approx(0.5, abs=1e-12)
     assert float(encircled_radius(st, 0.76)) == pytest.approx(0.5 * math.sqrt(2), abs=1e-12)
+    # More than there is: the farthest pixel from the centroid, the corner (-3, -3) px
+    # from the centre, (-4, -4) from the centroid.
+    assert float(encircled_radius(st, 1.5)) == pytest.approx(0.5 * 4 * math.sqrt(2), abs=1e-12)
     point = torch.zeros(5, 5, dtype=torch.float64)
     point[1, 3] = 1.0
     assert float(encircled_radius(_stack(point.tolist()), 0.9)) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_encircled_radius_per_channel():
+    """(D, C): an RGB slice whose channels hold the same pattern at different spreads."""
+    point = [[0.0] * 5 for _ in range(5)]
+    point[2][2] = 1.0
+    psf = torch.tensor([CROSS, point, CROSS], dtype=torch.float64)[None]
+    st = PSFStack(psf, torch.zeros(1), 0.1, channels=("R", "G", "B"))
+    r = encircled_radius(st, 0.75)
+    assert r.shape == (1, 3)
+    assert r[0].tolist() == pytest.approx([0.1, 0.0, 0.1], abs=1e-15)
