@@ -83,3 +83,23 @@ def test_build_requests_and_cache_get_many_equal_single_builds():
         assert torch.equal(got.psf, want.psf)
     again = cache.get_many(requests)
     assert cache.misses == 9 and all(torch.equal(a.psf, b.psf) for a, b in zip(again, built))
+
+
+def test_psf_stacks_random_sampling_mixed_dtypes_and_tensor_proximities():
+    eyes = _eyes()[:2]
+    mixed = [eyes[0], eyes[1].to(dtype=torch.float32)]
+    kw = dict(rays=5000, sampling="random", seed=2)
+    shared = psf_stacks(mixed, torch.tensor([0.0, 1.0], dtype=torch.float64), 1.0, **kw)
+    for eye, got in zip(mixed, shared):
+        assert got.dtype == eye.dtype
+        assert torch.equal(got.psf, psf_stack(eye, [0.0, 1.0], 1.0, **kw).psf)
+    rows = torch.tensor([[0.0, 1.0], [0.5, 2.0]], dtype=torch.float64)  # one row per eye
+    own = psf_stacks(eyes, rows, 1.0, **kw)
+    assert [s.proximities.tolist() for s in own] == [[0.0, 1.0], [0.5, 2.0]]
+
+
+def test_psf_stacks_wave_keeps_the_requested_oversampling():
+    eye = Wavefront.from_zernike({(3, 1): 0.05}, pupil_mm=3.0)
+    (st,) = psf_stacks([eye], [0.0], 1.0, method="wave", oversample=3)
+    assert st.meta["oversample"] == 3
+    assert torch.equal(st.psf, psf_stack(eye, [0.0], 1.0, method="wave", oversample=3).psf)

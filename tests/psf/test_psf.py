@@ -252,3 +252,41 @@ def test_bad_arguments_are_clear_errors(kwargs, match):
     args.update(kwargs)
     with pytest.raises(OpticsError, match=match):
         psf_stack(**args)
+
+
+def test_window_margins_rays_one_pixel_waves_ten_lambda_over_p_at_least_two():
+    """A focused flat eye has no geometric extent: rays keep 1 px each side (3 px);
+    waves keep 10 lambda / p = 3.18 arcmin at 6 mm, 2 px at 2 arcmin pixels (5 px),
+    4 px at 1 arcmin (9 px)."""
+    from vrtorch.psf.build import slice_windows
+
+    flat = Wavefront.from_zernike({}, pupil_mm=6.0)
+    assert slice_windows(flat, [0.0], 2.0) == [3]
+    assert slice_windows(flat, [0.0], 2.0, method="wave") == [5]
+    assert slice_windows(flat, [0.0], 1.0, method="wave") == [9]
+    assert psf_stack(flat, [0.0], 2.0, method="wave").meta["windows"] == [5]
+
+
+def test_slice_windows_infers_chromatic_aberration_and_takes_a_size():
+    """An eye's LCA widens its RGB windows (a camera's does not); a given size is
+    every window, however wide the PSF would be, from 1 to 2047 px."""
+    from vrtorch.psf.build import slice_windows
+
+    eye = Wavefront.from_zernike({(2, 0): 0.3, (3, 1): 0.1}, pupil_mm=6.0)
+    got = slice_windows(eye, [0.0, 1.0], 1.0, wavelengths_nm=[450.0, 650.0])
+    assert got == psf_stack(eye, [0.0, 1.0], 1.0, wavelengths_nm=[450.0, 650.0], rays=1000).meta["windows"]
+    assert got != slice_windows(eye, [0.0, 1.0], 1.0, wavelengths_nm=[450.0, 650.0], chromatic_aberration=False)
+    wide = Wavefront.from_zernike({(2, 0): 50.0}, pupil_mm=6.0)
+    for size in (1, 101, 2047):
+        assert slice_windows(wide, [0.0, 1.0], 1.0, size=size) == [size, size]
+    with pytest.raises(OpticsError, match=r"size: expected an odd PSF width in 1..2047 pixels, got -1"):
+        slice_windows(eye, [0.0], 1.0, size=-1)
+
+
+def test_a_psf_of_exactly_2047_px_fits():
+    """1 D over 6 mm: a disk of 3 mrad radius; at 3 / 1021.5 mrad pixels that is
+    1021.5 px, plus the rays' pixel of margin: 2 x 1023 + 1 = 2047 px, the largest."""
+    from vrtorch.psf.build import slice_windows
+
+    pitch_arcmin = 3 / 1021.5 * 1e-3 / ARCMIN_RAD
+    assert slice_windows(Wavefront.from_zernike({}, pupil_mm=6.0), [1.0], pitch_arcmin) == [2047]
