@@ -198,3 +198,13 @@ def test_wave_sampling_takes_the_smallest_margin_that_meets_the_tolerance(band_p
     else:
         fewer = _bound(f, mtf, grid.oversample, _fit(f, weight, grid.oversample, grid.margin - 1))
         assert grid.margin == 1 or fewer > PIXEL_TOLERANCE
+
+
+def test_float64_wave_psf_of_a_mirror_symmetric_eye_is_symmetric_to_rounding():
+    """Defocus, spherical aberration and vertical coma are even in x: the PSF is its own
+    mirror image. Computed in complex128 the two halves agree to 1e-12 of the peak
+    (measured 8e-17; single precision leaves 2e-8)."""
+    eye = Wavefront.from_zernike({(2, 0): 0.2, (4, 0): 0.1, (3, -1): 0.1}, pupil_mm=PUPIL_MM)
+    p = psf_stack(eye, [0.0, 1.0], 0.5, method="wave", size=41).psf
+    assert p.dtype == torch.float64
+    assert float((p - p.flip(-1)).abs().max()) < 1e-12 * float(p.max())
