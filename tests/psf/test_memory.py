@@ -149,11 +149,19 @@ def test_ray_estimate_by_hand(kw, bytes_):
     (dict(depths=8, wavelengths=1, size=1023, pupil_samples=1024),
      8 * (10 * 1024**2 + 4 * 1023 * 1024 + 3 * (5 * 1024**2 + 2 * 1023 * 1024 + 5 * 1023**2)
           + 8 * 1023**2)),
+    # 2^28 // (16 (2 n^2 + 2 m n + m^2)) = 3 (17 bytes a number would give 2).
+    (dict(depths=8, wavelengths=1, size=1051, pupil_samples=1024),
+     8 * (10 * 1024**2 + 4 * 1051 * 1024 + 3 * (5 * 1024**2 + 2 * 1051 * 1024 + 5 * 1051**2)
+          + 8 * 1051**2)),
+    # 2048 pupil cells: not even one slice fits the budget; a chunk is still one slice.
+    (dict(depths=2, wavelengths=1, size=2047, pupil_samples=2048),
+     8 * (10 * 2048**2 + 4 * 2047 * 2048 + (5 * 2048**2 + 2 * 2047 * 2048 + 5 * 2047**2) + 2 * 2047**2)),
     # 200 depths of widths 1, 3, ..., 399 (one a chunk): the output is the largest phase.
     (dict(depths=200, wavelengths=1, size=399, pupil_samples=64, windows=list(range(1, 400, 2))),
      8 * (200 * (4 * 200**2 - 1) // 3 + 200 * 399**2 + 3 * 200 * 399**2)),
 ], ids=["wave-evaluate", "wave-evaluate-order-6", "wave-transform", "wave-transform-own-windows",
-        "wave-transform-chunk-budget", "wave-output"])
+        "wave-transform-chunk-budget", "wave-transform-chunk-budget-rounding", "wave-transform-one-slice",
+        "wave-output"])
 def test_wave_estimate_by_hand(kw, bytes_):
     assert psf_stack_bytes(method="wave", channels=1, **kw) == bytes_
 
@@ -201,3 +209,15 @@ def test_default_memory_limit_on_a_gpu_is_90_percent_of_its_memory(monkeypatch):
     monkeypatch.setattr(memory.torch.cuda, "get_device_properties", properties)
     assert memory.default_memory_limit("cuda:1") == 72 * 10**9
     assert asked == [torch.device("cuda:1")]
+
+
+def test_estimate_without_rays_or_a_pupil_grid():
+    """A 1 px closed-form stack (no rays): histograms 4 x 2^2, sums 3 x 2^2, slices 3 x 1
+    numbers; a wave estimate with no pupil grid given: a 1-sample field (5 numbers)
+    and the slice."""
+    assert psf_stack_bytes(method="rays", depths=1, wavelengths=1, channels=1, size=1) == 8 * (7 * 4 + 3)
+    assert psf_stack_bytes(method="wave", depths=1, wavelengths=1, channels=1, size=1) == 8 * (5 + 1)
+
+
+def test_format_bytes_switches_unit_at_each_power_of_1000():
+    assert [format_bytes(n) for n in (999, 1e3, 1e6, 1e9, 1e12)] == ["999 B", "1 kB", "1 MB", "1 GB", "1 TB"]
