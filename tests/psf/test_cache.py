@@ -203,3 +203,15 @@ def test_prune_goes_by_last_use_not_by_name(tmp_path):
         os.utime(f, (1e9 - 100 * age, 1e9))
     assert cache.prune(files[0].stat().st_size) == 2
     assert list(tmp_path.glob("*/*.npz")) == [files[0]]
+
+
+def test_eviction_counts_the_bytes_of_what_stays():
+    """Slices of two sizes: evicting the oldest leaves the other two's bytes."""
+    probe = PSFCache()
+    a, b = probe.get(req([0.0])), probe.get(req([2.0]))
+    sa, sb = 8 * a.psf.numel(), 8 * b.psf.numel()
+    assert sa != sb
+    cache = PSFCache(max_bytes=sa + sb)
+    for p in (0.0, 2.0, 1e-9):  # the third is the size of the first, which it evicts
+        cache.get(req([p]))
+    assert (len(cache), cache.nbytes) == (2, sb + sa)

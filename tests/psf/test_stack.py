@@ -110,6 +110,8 @@ def test_crop_to_a_size_renormalises_and_records_the_windows():
 
 def test_crop_to_an_energy_takes_the_smallest_holding_it():
     st = stack(_spread())
+    assert st.radii_px().tolist() == [[3]]  # 0.999 by default: the pixel three up is needed
+    assert st.trim().meta["windows"] == [7] and st.trim().meta["trimmed_energy"] == 0.999
     assert st.crop(0.75).size == 3  # radius 1 holds 0.75
     assert st.crop(0.8).size == 7  # radius 3
     assert st.crop(0.8).meta["cropped_energy"] == 0.8
@@ -186,9 +188,9 @@ def test_strehl_ratio_undoes_the_window_normalisation():
     0.8 that held all of it: 0.5 x 0.9 / 0.8."""
     p = [[0, 0.25, 0], [0, 0.5, 0], [0, 0.25, 0]]
     ref = [[0, 0.1, 0], [0, 0.8, 0], [0, 0.1, 0]]
-    s = strehl_ratio(stack(p, meta={"window_energy": [0.9]}), stack(ref, meta={"window_energy": [1.0]}))
+    s = strehl_ratio(stack(p, meta={"window_energy": [0.9]}), stack(ref, meta={"window_energy": [0.95]}))
     assert s.shape == (1, 1) and s.dtype == torch.float64
-    assert float(s) == pytest.approx(0.5 * 0.9 / 0.8, rel=1e-14)
+    assert float(s) == pytest.approx(0.5 * 0.9 / (0.8 * 0.95), rel=1e-14)
 
 
 def test_strehl_ratio_refuses_another_pitch_or_size():

@@ -126,3 +126,14 @@ def test_encircled_radius_per_channel():
     r = encircled_radius(st, 0.75)
     assert r.shape == (1, 3)
     assert r[0].tolist() == pytest.approx([0.1, 0.0, 0.1], abs=1e-15)
+
+
+def test_summary_needs_the_metadata_psf_stack_records(eye):
+    from vrtorch.errors import ArgumentError
+
+    bare = PSFStack(torch.ones(1, 1, 1, 1, dtype=torch.float64), torch.zeros(1), 1.0, meta={"method": "rays"})
+    with pytest.raises(ArgumentError) as info:
+        strehl_marechal(bare, eye)
+    assert str(info.value) == ("stack.meta: expected the metadata psf_stack records, missing ['channels', "
+                               "'wavelengths_nm', 'reference_nm', 'pupil_mm', 'stiles_crawford', "
+                               "'chromatic_aberration', 'display']")
