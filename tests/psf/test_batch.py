@@ -103,3 +103,21 @@ def test_psf_stacks_wave_keeps_the_requested_oversampling():
     (st,) = psf_stacks([eye], [0.0], 1.0, method="wave", oversample=3)
     assert st.meta["oversample"] == 3
     assert torch.equal(st.psf, psf_stack(eye, [0.0], 1.0, method="wave", oversample=3).psf)
+
+
+def test_ray_psfs_many_defaults_and_sampling():
+    """No apodisation unless asked; "random" draws other rays than the stratified grid
+    (the same for a seed), in float64 for a float32 eye too."""
+    eye = _eyes()[0]
+    defocus = torch.tensor([[0.5]], dtype=torch.float64)
+
+    def run(wf, **kw):
+        return ray_psfs_many([wf], [defocus], [41], 0.29, rays=4096, generator=torch.Generator().manual_seed(3),
+                             **kw)[0][0]
+
+    assert torch.equal(run(eye), run(eye, stiles_crawford=False))
+    assert not torch.allclose(run(eye), run(eye, stiles_crawford=True))
+    assert torch.equal(run(eye, sampling="random"), run(eye, sampling="random"))
+    assert not torch.allclose(run(eye, sampling="random"), run(eye))
+    # Rays in float64 whatever the dtype: a float32 eye splats the same rays (to float32 rounding).
+    assert torch.allclose(run(eye.to(dtype=torch.float32)).double(), run(eye), atol=1e-6)
