@@ -208,3 +208,12 @@ def test_float64_wave_psf_of_a_mirror_symmetric_eye_is_symmetric_to_rounding():
     p = psf_stack(eye, [0.0, 1.0], 0.5, method="wave", size=41).psf
     assert p.dtype == torch.float64
     assert float((p - p.flip(-1)).abs().max()) < 1e-12 * float(p.max())
+
+
+def test_wave_stack_records_its_sampling():
+    """A focused flat eye (no ray leaves the centre) in a 41 px window: the stack's
+    meta is the wave_sampling of that window."""
+    st = psf_stack(Wavefront.from_zernike({}, pupil_mm=PUPIL_MM), [0.0], 1.0, method="wave", size=41)
+    grid = wave_sampling(PUPIL_MM, WAVELENGTH_NM, ARCMIN_RAD, 41, 0.0)
+    assert (st.meta["oversample"], st.meta["pixel_margin"], st.meta["pupil_samples"], st.meta["pixel_error"]) == (
+        grid.oversample, grid.margin, grid.pupil_samples, grid.pixel_error)
