@@ -194,3 +194,11 @@ def test_built_stack_carries_its_request_key():
 def test_windows_are_the_ones_the_stack_gets(kw):
     r = request(**kw)
     assert r.windows() == r.build().meta["windows"]
+
+
+def test_build_with_a_live_wavefront_keeps_the_requests_settings():
+    r = request(channels="rgb", seed=3, accommodation=0.5)
+    live = Wavefront(EYE.coefficients.clone().requires_grad_(True), EYE.pupil_mm)
+    got = r.build(live)
+    assert got.channels == ("R", "G", "B") and got.accommodation == 0.5 and got.meta["seed"] == 3
+    assert torch.allclose(got.psf.detach(), r.build().psf, atol=1e-12)

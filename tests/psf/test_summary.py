@@ -137,3 +137,7 @@ def test_summary_needs_the_metadata_psf_stack_records(eye):
     assert str(info.value) == ("stack.meta: expected the metadata psf_stack records, missing ['channels', "
                                "'wavelengths_nm', 'reference_nm', 'pupil_mm', 'stiles_crawford', "
                                "'chromatic_aberration', 'display']")
+
+
+def test_encircled_radius_holds_half_by_default():
+    assert float(encircled_radius(_stack(CROSS))) == 0.0  # the centre holds exactly half
