@@ -290,3 +290,29 @@ def test_a_psf_of_exactly_2047_px_fits():
 
     pitch_arcmin = 3 / 1021.5 * 1e-3 / ARCMIN_RAD
     assert slice_windows(Wavefront.from_zernike({}, pupil_mm=6.0), [1.0], pitch_arcmin) == [2047]
+
+
+def test_a_small_window_is_the_crop_of_the_full_histogram():
+    """Rays that leave a 5 px window are dropped, not wrapped: the window holds the
+    full stack's central 5 x 5 pixels, renormalised (same rays, same seed)."""
+    eye = Wavefront.from_zernike({(2, 0): -0.4, (3, 1): 0.02}, pupil_mm=4.0)  # M = +0.69 D
+    full = psf_stack(eye, [2.0], 1.0, rays=10_000)
+    small = psf_stack(eye, [2.0], 1.0, rays=10_000, size=5)
+    c = full.size // 2
+    want = full.psf[0, 0, c - 2:c + 3, c - 2:c + 3]
+    assert torch.allclose(small.psf[0, 0], want / want.sum(), rtol=1e-12, atol=1e-15)
+
+
+def test_eyes_beyond_the_monomial_order_trace_the_same_defocus_disk():
+    """Order 12 (traced by the recursion): a tiny c_12^0 on 1 D of defocus still gives
+    the disk of p D = 5 mrad: RMS radius R / sqrt 2 in x and y alike."""
+    eye = Wavefront.from_zernike({(2, 0): 6.25 / (4 * math.sqrt(3)), (12, 0): 1e-4},
+                                 pupil_mm=5.0)  # c_2^0 = -M r^2 / (4 sqrt 3), M = -1 D
+    st = psf_stack(eye, [0.0], 1.0, rays=40_000)
+    m = st.moments()
+    assert float(m["rms_radius"][0, 0]) == pytest.approx(2.5 / math.sqrt(2) * MRAD_ARCMIN, rel=0.02)
+    p = st.psf[0, 0]
+    h = st.size // 2
+    x = torch.arange(st.size, dtype=torch.float64) - h
+    var_x, var_y = float((p.sum(0) * x**2).sum()), float((p.sum(1) * x**2).sum())
+    assert var_x == pytest.approx(var_y, rel=0.02)
