@@ -83,3 +83,41 @@ def test_build_requests_and_cache_get_many_equal_single_builds():
         assert torch.equal(got.psf, want.psf)
     again = cache.get_many(requests)
     assert cache.misses == 9 and all(torch.equal(a.psf, b.psf) for a, b in zip(again, built))
+
+
+def test_psf_stacks_random_sampling_mixed_dtypes_and_tensor_proximities():
+    eyes = _eyes()[:2]
+    mixed = [eyes[0], eyes[1].to(dtype=torch.float32)]
+    kw = dict(rays=5000, sampling="random", seed=2)
+    shared = psf_stacks(mixed, torch.tensor([0.0, 1.0], dtype=torch.float64), 1.0, **kw)
+    for eye, got in zip(mixed, shared):
+        assert got.dtype == eye.dtype
+        assert torch.equal(got.psf, psf_stack(eye, [0.0, 1.0], 1.0, **kw).psf)
+    rows = torch.tensor([[0.0, 1.0], [0.5, 2.0]], dtype=torch.float64)  # one row per eye
+    own = psf_stacks(eyes, rows, 1.0, **kw)
+    assert [s.proximities.tolist() for s in own] == [[0.0, 1.0], [0.5, 2.0]]
+
+
+def test_psf_stacks_wave_keeps_the_requested_oversampling():
+    eye = Wavefront.from_zernike({(3, 1): 0.05}, pupil_mm=3.0)
+    (st,) = psf_stacks([eye], [0.0], 1.0, method="wave", oversample=3)
+    assert st.meta["oversample"] == 3
+    assert torch.equal(st.psf, psf_stack(eye, [0.0], 1.0, method="wave", oversample=3).psf)
+
+
+def test_ray_psfs_many_defaults_and_sampling():
+    """No apodisation unless asked; "random" draws other rays than the stratified grid
+    (the same for a seed), in float64 for a float32 eye too."""
+    eye = _eyes()[0]
+    defocus = torch.tensor([[0.5]], dtype=torch.float64)
+
+    def run(wf, **kw):
+        return ray_psfs_many([wf], [defocus], [41], 0.29, rays=4096, generator=torch.Generator().manual_seed(3),
+                             **kw)[0][0]
+
+    assert torch.equal(run(eye), run(eye, stiles_crawford=False))
+    assert not torch.allclose(run(eye), run(eye, stiles_crawford=True))
+    assert torch.equal(run(eye, sampling="random"), run(eye, sampling="random"))
+    assert not torch.allclose(run(eye, sampling="random"), run(eye))
+    # Rays in float64 whatever the dtype: a float32 eye splats the same rays (to float32 rounding).
+    assert torch.allclose(run(eye.to(dtype=torch.float32)).double(), run(eye), atol=1e-6)
