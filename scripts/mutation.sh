@@ -9,7 +9,7 @@
 #   scripts/mutation.sh vrtorch/optics/chromatic.py    # one module: minutes
 #   scripts/mutation.sh --summary [PATHS]              # the counts of the last runs, no run
 #   scripts/mutation.sh --survivors [PATHS]            # retest the survivors (after adding tests)
-#   scripts/mutation.sh --all [PATHS]                  # rerun every mutant of PATHS
+#   scripts/mutation.sh --all [PATHS]                  # rerun every mutant of PATHS (test map rebuilt)
 #
 # Resumable: results are kept in mutants/ (gitignored); a rerun (after an
 # interruption) only runs the mutants that have no verdict yet. After adding
@@ -26,7 +26,11 @@ cd "$(dirname "$0")/.."
 summary_only=0 select=--pending
 case "${1:-}" in
     --summary) summary_only=1; shift ;;
-    --all) select=""; shift ;;
+    --all) select=""; shift
+        # mutmut extends its map of which test reaches which function only for new
+        # tests; after a module changes, old tests that now reach it would be missed
+        # (docs/testing.md). The verdicts stay in the .meta files.
+        rm -f mutants/mutmut-stats.json ;;
     --survivors) select=--survivors; shift ;;
 esac
 paths=("$@")

@@ -84,19 +84,24 @@ def summarise(results: dict[str, str], equivalent: dict[str, str], globs: list[s
     return "\n".join(rows)
 
 
-def pending(results: dict[str, str], globs: list[str], survivors: bool = False) -> list[str]:
+def pending(results: dict[str, str], globs: list[str], survivors: bool = False,
+            equivalent: dict[str, str] | None = None) -> list[str]:
     """Names of the mutants matching ``globs`` that mutmut has not judged yet
-    (``survivors``: those that survived, to retest after adding tests)."""
-    def wanted(status):
-        return status not in DETECTED | UNCHECKED if survivors else status in UNCHECKED
+    (``survivors``: those that survived and are not recorded as ``equivalent``,
+    to retest after adding tests)."""
+    def wanted(name, status):
+        if survivors:
+            return status not in DETECTED | UNCHECKED and name not in (equivalent or {})
+        return status in UNCHECKED
 
     return [k for k, v in sorted(results.items())
-            if wanted(v) and (not globs or any(fnmatch.fnmatchcase(k, g) for g in globs))]
+            if wanted(k, v) and (not globs or any(fnmatch.fnmatchcase(k, g) for g in globs))]
 
 
 if __name__ == "__main__":
     args = sys.argv[1:]
     if args[:1] in (["--pending"], ["--survivors"]):
-        print("\n".join(pending(read_results(sys.stdin), args[1:], survivors=args[0] == "--survivors")))
+        print("\n".join(pending(read_results(sys.stdin), args[1:], survivors=args[0] == "--survivors",
+                                equivalent=read_equivalent())))
     else:
         print(summarise(read_results(sys.stdin), read_equivalent(), args))

@@ -68,3 +68,10 @@ def test_survivors_lists_what_to_retest():
     assert summary.pending(results, ["vrtorch.optics.*"], survivors=True) == [
         "vrtorch.optics.camera.x_coc_mm__mutmut_1", "vrtorch.optics.zernike.x_num_terms__mutmut_2",
         "vrtorch.optics.zernike.x_num_terms__mutmut_3"]
+
+
+def test_survivors_to_retest_leave_out_the_recorded_equivalents():
+    results = summary.read_results(LINES)
+    equivalent = {"vrtorch.optics.zernike.x_num_terms__mutmut_2": "(n + 1)(n + 2) / 2 for // 2"}
+    assert summary.pending(results, ["vrtorch.optics.*"], survivors=True, equivalent=equivalent) == [
+        "vrtorch.optics.camera.x_coc_mm__mutmut_1", "vrtorch.optics.zernike.x_num_terms__mutmut_3"]
