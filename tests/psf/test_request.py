@@ -102,7 +102,7 @@ def test_bad_requests_are_clear_errors():
 CANONICAL = ('{"accommodation":0.0,"channels":"mono","chromatic_aberration":true,"coefficients_um":[0.0,0.1,0.0,'
              '0.0,0.5],"crop_energy":null,"device":"cpu","display":"Typical CRT Brainard 1997","dtype":"float64",'
              '"method":"rays","oversample":null,"pixel_arcmin":1.0,"proximities":[0.0,1.0],"pupil_mm":4.0,'
-             '"rays":1000000,"sampling":"stratified","seed":0,"size":null,"stiles_crawford":false,'
+             '"rays":1000000,"rays_at_px":null,"sampling":"stratified","seed":0,"size":null,"stiles_crawford":false,'
              '"wavelength_nm":555.0,"wavelengths_nm":null}')
 
 

@@ -141,7 +141,8 @@ def hand_plan(**kw):
               LayerPlan(2, 0.5, 1500.0, (0, 1), ((5, 20, 10, 30), (0, 40, 0, 50)), 2, "direct"),
               LayerPlan(3, 0.75, 499.6, (0, 1), ((0, 5, 0, 5), (10, 20, 10, 20)), 5, "fft"))
     request = SimpleNamespace(proximities=[0.0, 0.5, 0.75], method="rays", channels="rgb", rays=62_500,
-                              crop_energy=0.995, key=lambda: "0123456789abcdef")
+                              rays_at_px=None, sampling="stratified", crop_energy=0.995,
+                              key=lambda: "0123456789abcdef")
     fields = dict(shape=(2, 3, 40, 50), dtype="float32", device="cpu", pixel_arcmin=9.375, spacing=0.25,
                   anchor=0.0, accommodation=0.5, quality="draft", assignment="soft", crop_energy=0.995,
                   lowres_radius=16, memory_bytes=1 << 30, pupil_mm=4.0, psf_channels=1, jump_layers=0.8,
@@ -198,6 +199,10 @@ def test_cost_counts_and_peak_memory_of_a_plan_worked_out_by_hand():
     assert counts == pytest.approx(dict(fft=fft, direct=4 * (456 + 2376) * 25, copy=4 * 200,
                                         layering=3657, compositing=4 * 3657, rays=3 * 62_500, wave=0.0,
                                         frames=2 * 50 * 60), rel=1e-12)
+    # With rays_at_px, each slice's own rays: windows 1, 5 and 11 px all get the last
+    # halving of 62,500 (250^2 -> 177^2 -> 125^2 -> 88^2 = 7,744) above 4,096.
+    per_slice = SimpleNamespace(**{**vars(hand_plan().psf_request), "rays_at_px": 127})
+    assert plan_counts(hand_plan(psf_request=per_slice))["rays"] == 3 * 7_744
     wave = plan_counts(hand_plan(psf_request=SimpleNamespace(proximities=[0, 1, 2], method="wave",
                                                              channels="rgb")))
     assert wave["wave"] == 16 * (1 + 5 ** 3 + 11 ** 3) and wave["rays"] == 0
@@ -343,12 +348,12 @@ def test_layer_grid_is_anchored_on_the_far_point_with_the_blur_step_spacing():
 def test_psf_settings_follow_the_quality_optics_and_generator():
     g = torch.Generator().manual_seed(9)
     seed = int(torch.randint(2 ** 31 - 1, (1,), generator=torch.Generator().manual_seed(9)))
-    assert psf_settings(EYE, 3, generator=g) == dict(method="rays", channels="rgb", rays=250_000, seed=seed,
-                                                     chromatic_aberration=True)
+    assert psf_settings(EYE, 3, generator=g) == dict(method="rays", channels="rgb", rays=100_000,
+                                                     rays_at_px=127, seed=seed, chromatic_aberration=True)
     assert psf_settings(EYE, 1, quality="high", method="wave") == dict(
-        method="wave", channels="mono", rays=1_000_000, seed=0, chromatic_aberration=True)
+        method="wave", channels="mono", rays=400_000, rays_at_px=127, seed=0, chromatic_aberration=True)
     assert psf_settings(ThinLens(50.0, 2.0, 2.0), 3, quality="draft", channels="rgb") == dict(
-        method="rays", channels="rgb", rays=62_500, seed=0, chromatic_aberration=False)
+        method="rays", channels="rgb", rays=25_000, rays_at_px=127, seed=0, chromatic_aberration=False)
     assert psf_settings(ThinLens(50.0, 2.0, 2.0), 3)["channels"] == "mono"
 
 
