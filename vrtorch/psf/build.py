@@ -25,6 +25,7 @@ __all__ = ["psf_stack", "psf_stacks", "as_wavefront", "slice_windows", "slice_ra
 MAX_PSF_SIZE = 2047  # pixels; beyond this a stack is a units mistake or needs a coarser pitch
 MAX_SEED = 2**63 - 1
 DEFAULT_RAYS = 1_000_000
+TRACE_ALL_MAX = 4096  # depth-wavelength pairs traced at once for the support and the windows
 
 
 class PSFTooWideError(OpticsError):
@@ -61,8 +62,9 @@ def slice_windows(optics, proximities, pixel_arcmin: float, *, accommodation: fl
         chromatic_aberration = not isinstance(optics, ThinLens)
     chroma = _chroma(wf, lam, chromatic_aberration)
     pitch = pixel_arcmin * ARCMIN_RAD
-    _, _, _, extents = _support(wf, prox, accommodation, chroma, pixel_arcmin, method, float(lam.min()), size)
-    return _own_windows(extents, _margin(wf, method, pitch, float(lam.min())), size)[0]
+    defocus, _, _, extents = _support(wf, prox, accommodation, chroma, pixel_arcmin, method,
+                                      float(lam.min()), size)
+    return _own_windows(wf, defocus, pitch, _margin(wf, method, pitch, float(lam.min())), size, extents)[0]
 
 
 def _chroma(wf: Wavefront, lam: torch.Tensor, chromatic_aberration: bool) -> torch.Tensor:
@@ -84,13 +86,20 @@ def _support(wf: Wavefront, prox: torch.Tensor, accommodation: float, chroma: to
     """``(defocus, size, support, extents)``: (D, L) diopters added to M for
     each depth and wavelength (``P - A + R(lambda) - R(lambda_ref)``), the
     stack's width (``size`` checked, or the support), the width that holds
-    every depth, and (D, L) the geometric extent of each in pixels (one trace
-    of the eye gives both)."""
+    every depth, and (D, L) the geometric extent of each in pixels, or None
+    for more than ``TRACE_ALL_MAX`` of them."""
     pitch = pixel_arcmin * ARCMIN_RAD
     defocus = (prox - accommodation)[:, None] + chroma[None, :]
     margin = _margin(wf, method, pitch, min_wavelength_nm)
-    extents = ray_extents_px(wf, defocus.reshape(-1), pitch * 1e3).reshape(defocus.shape)
-    support = 2 * math.ceil(float(extents.max()) + margin) + 1
+    flat = defocus.reshape(-1)
+    if flat.numel() <= TRACE_ALL_MAX:  # one trace gives the support and every window
+        extents = ray_extents_px(wf, flat, pitch * 1e3).reshape(defocus.shape)
+        reach = float(extents.max())
+    else:
+        # Sized from the extreme depths (offsets are linear in defocus), so that a
+        # huge request meets the memory check before every depth is traced.
+        extents, reach = None, ray_extent_px(wf, flat, pitch * 1e3)
+    support = 2 * math.ceil(reach + margin) + 1
     if size is None:
         if support > MAX_PSF_SIZE:
             raise _too_wide(wf, prox, accommodation, chroma, pixel_arcmin, support, method,
@@ -102,12 +111,15 @@ def _support(wf: Wavefront, prox: torch.Tensor, accommodation: float, chroma: to
     return defocus, as_integer(size), support, extents
 
 
-def _own_windows(extents: torch.Tensor, margin: float, size: int | None) -> tuple[list[int], list[float]]:
+def _own_windows(wf: Wavefront, defocus: torch.Tensor, pitch_rad: float, margin: float, size: int | None,
+                 extents: torch.Tensor | None = None) -> tuple[list[int], list[float]]:
     """Each depth's odd window width (all ``size`` when one is given) and its
     geometric extent in pixels. Left to us, each depth gets its own window
     (its support plus the margin), so a slice's numbers do not depend on which
     depths are computed with it: a cache or a batch returns what a single call
     would."""
+    if extents is None:
+        extents = ray_extents_px(wf, defocus.reshape(-1), pitch_rad * 1e3).reshape(defocus.shape)
     extents = extents.amax(dim=1).tolist()  # (D, L): a depth holds all its wavelengths
     if size is not None:
         return [size] * len(extents), extents
@@ -370,7 +382,7 @@ def _prepare(optics, proximities, pixel_arcmin: float, *, accommodation: float =
         # Wave depths cost far more than tracing them: their own windows are known
         # before the estimate, which holds each slice at its width. The widest
         # window's sampling bounds the transform's temporaries.
-        own, extents = _own_windows(traced, pitch_margin, None if given is None else size)
+        own, extents = _own_windows(wf, defocus, pitch, pitch_margin, None if given is None else size, traced)
         widest = wave_sampling(wf.pupil_mm, float(lam.min()), pitch, size, max(extents) * pitch, oversample)
 
     def need(depths=D, rays_=None):
@@ -388,7 +400,7 @@ def _prepare(optics, proximities, pixel_arcmin: float, *, accommodation: float =
                                D, L, size, rays, sampled if method == "rays" else widest.pupil_samples,
                                pixel_arcmin)
     if own is None:
-        own, extents = _own_windows(traced, pitch_margin, None if given is None else size)
+        own, extents = _own_windows(wf, defocus, pitch, pitch_margin, None if given is None else size, traced)
 
     meta = {"method": method, "channels": channels, "wavelengths_nm": lam.tolist(),
             "reference_nm": wf.wavelength_nm, "pupil_mm": wf.pupil_mm,
