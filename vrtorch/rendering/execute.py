@@ -44,13 +44,8 @@ def execute(plan: RenderPlan, image: Tensor, depth_m: Tensor, psfs) -> RenderRes
         ``RenderResult``: image (B, C, H, W) in the input's dtype and device
         (the input is never modified) and the report of what was done.
     """
-    check_inputs(image, depth_m)
-    return execute_checked(plan, image, depth_m, psfs)
-
-
-def execute_checked(plan: RenderPlan, image: Tensor, depth_m: Tensor, psfs) -> RenderResult:
-    """:func:`execute` for inputs that ``check_inputs`` has passed."""
     t_start = time.perf_counter()
+    check_inputs(image, depth_m)
     if tuple(image.shape) != tuple(plan.shape):
         raise ShapeError("image", f"{tuple(plan.shape)} (the plan's)", image.shape)
     if str(image.dtype).removeprefix("torch.") != plan.dtype or str(image.device) != plan.device:

@@ -15,9 +15,9 @@ from torch import Tensor
 
 from vrtorch.errors import ArgumentError
 from vrtorch.psf import PSFCache, PSFStack, as_wavefront, build_requests
-from vrtorch.rendering.execute import execute_checked
+from vrtorch.rendering.execute import execute
 from vrtorch.rendering.inputs import check_inputs
-from vrtorch.rendering.plan import RenderPlan, plan_checked, stack_kernels
+from vrtorch.rendering.plan import RenderPlan, plan_render, stack_kernels
 from vrtorch.rendering.report import RenderResult
 from vrtorch.rendering.settings import DEFAULT_MEMORY_BYTES
 from vrtorch.rendering.warp import WarpPlan, execute_warp
@@ -56,7 +56,8 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
             (25k, 100k, 400k for a 127 px PSF slice; a narrower slice keeps
             that density over its own window, ``RAYS_AT_PX``), PSF crop
             energy, and how wide a PSF must be to be applied on a coarser grid
-            (radius >= 32 px draft, >= 96 px default, never high); see ``QUALITY``. ``"reference"``: no layers or PSFs; the image is
+            (radius >= 32 px draft, >= 96 px default, never high); see
+            ``QUALITY``. ``"reference"``: no layers or PSFs; the image is
             warped by its depth through each of ``REFERENCE.samples`` pupil
             samples, nearer over farther, and the views averaged
             (``vrtorch.rendering.warp``): the truth wherever it depends only
@@ -86,17 +87,18 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
     settings = dict(fov_deg=fov_deg, accommodation=accommodation, pupil_mm=pupil_mm,
                     layer_spacing=layer_spacing, method=method, channels=channels, quality=quality,
                     assignment=assignment, generator=generator, memory_bytes=memory_bytes)
-    check_inputs(image, depth_m)  # once: the steps below take checked inputs
     if isinstance(optics, (list, tuple)):
         return _render_each(image, depth_m, list(optics), settings, psf_cache, t_start)
-    plan = plan_checked(image, depth_m, optics, **settings)
-    return _carry_out(plan, image, depth_m, optics, pupil_mm, psf_cache, t_start)
+    plan = plan_render(image, depth_m, optics, **settings)
+    return render_plan(plan, image, depth_m, optics, pupil_mm=pupil_mm, psf_cache=psf_cache,
+                       t_start=t_start)
 
 
 def _render_each(image: Tensor, depth_m: Tensor, optics: list, settings: dict,
                  psf_cache: PSFCache | None, t_start: float) -> RenderResult:
     """One eye per image: each image planned and executed alone, the PSFs of
     all of them built together."""
+    check_inputs(image, depth_m)
     B = image.shape[0]
     if len(optics) != B:
         raise ArgumentError(f"optics: expected one optics per image ({B}), got {len(optics)}")
@@ -110,7 +112,7 @@ def _render_each(image: Tensor, depth_m: Tensor, optics: list, settings: dict,
     generator = settings.pop("generator")
     # One ray seed for the batch, as a render through one optics draws.
     draw = None if generator is None else int(torch.randint(2 ** 62, (1,), generator=generator))
-    plans = [plan_checked(image[b:b + 1], depth_m[b:b + 1], optics[b], accommodation=focus[b],
+    plans = [plan_render(image[b:b + 1], depth_m[b:b + 1], optics[b], accommodation=focus[b],
                          generator=None if draw is None else torch.Generator().manual_seed(draw),
                          **settings)
              for b in range(B)]
@@ -124,7 +126,7 @@ def _render_each(image: Tensor, depth_m: Tensor, optics: list, settings: dict,
     psf_seconds = (time.perf_counter() - t0) / B
     images, reports = [], []
     for b, (plan, (psfs, from_cache)) in enumerate(zip(plans, built)):
-        result = execute_checked(plan, image[b:b + 1], depth_m[b:b + 1], psfs)
+        result = execute(plan, image[b:b + 1], depth_m[b:b + 1], psfs)
         _account(result.report, plan, psf_seconds, from_cache, t_start)
         images.append(result.image)
         reports.append(result.report)
@@ -140,19 +142,12 @@ def render_plan(plan: RenderPlan, image: Tensor, depth_m: Tensor, optics, *,
     a focus sweep to build its shared PSFs first). ``t_start``: when the caller
     started, for the report's total time."""
     t_start = time.perf_counter() if t_start is None else t_start
-    check_inputs(image, depth_m)
-    return _carry_out(plan, image, depth_m, optics, pupil_mm, psf_cache, t_start)
-
-
-def _carry_out(plan, image: Tensor, depth_m: Tensor, optics, pupil_mm: float | None,
-               psf_cache: PSFCache | None, t_start: float) -> RenderResult:
-    """render_plan on checked inputs."""
     if isinstance(plan, WarpPlan):  # quality="reference": no PSFs, nothing cached
         return execute_warp(plan, image, depth_m, optics, pupil_mm=pupil_mm, t_start=t_start)
     t0 = time.perf_counter()
     psfs, from_cache = plan_psfs(plan, optics, pupil_mm, psf_cache)
     psf_seconds = time.perf_counter() - t0
-    result = execute_checked(plan, image, depth_m, psfs)
+    result = execute(plan, image, depth_m, psfs)
     _account(result.report, plan, psf_seconds, from_cache, t_start)
     return result
 

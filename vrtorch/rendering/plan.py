@@ -297,21 +297,6 @@ def plan_render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float,
     estimate: ... s (... s of it PSFs, ... s with PSFs cached), peak memory ... MiB
     """
     check_inputs(image, depth_m)
-    return plan_checked(image, depth_m, optics, fov_deg=fov_deg, accommodation=accommodation,
-                        pupil_mm=pupil_mm, layer_spacing=layer_spacing, method=method,
-                        channels=channels, quality=quality, assignment=assignment,
-                        generator=generator, memory_bytes=memory_bytes)
-
-
-@torch.no_grad()
-def plan_checked(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float,
-                 accommodation: float = 0.0, pupil_mm: float | None = None,
-                 layer_spacing: float | None = None, method: str | None = None,
-                 channels: str | None = None, quality: str = "default",
-                 assignment: str = "soft", generator: torch.Generator | None = None,
-                 memory_bytes: int = DEFAULT_MEMORY_BYTES) -> RenderPlan | WarpPlan:
-    """:func:`plan_render` for inputs that ``check_inputs`` has passed (render
-    checks a batch once, not once per step and image)."""
     check_settings(quality, assignment, accommodation)
     if quality == "reference":
         return _reference_plan(image, depth_m, optics, fov_deg=fov_deg, accommodation=accommodation,
