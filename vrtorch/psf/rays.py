@@ -159,7 +159,6 @@ def ray_psfs_many(wavefronts, defocus, sizes, pitch_mrad: float, *, rays: int,
     ux = torch.cat([s[0] for s in samples])
     uy = torch.cat([s[1] for s in samples])
     del samples
-    N = ux.numel()
     slopes = _unit_slopes(wavefronts, ux, uy)  # per eye (2, N) mrad, float64
     group = torch.arange(L, device=device).repeat_interleave(n)  # wavelength group of each ray
     out = []
