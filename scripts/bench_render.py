@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import dataclasses
 import hashlib
 import importlib
 import json
@@ -68,6 +69,7 @@ from vrtorch.psf.stack import ARCMIN_RAD  # noqa: E402
 from vrtorch.psf import PSFCache  # noqa: E402
 from vrtorch.rendering.layers import layer_census, layer_coordinate, layer_weight, occlusion_fill  # noqa: E402
 from vrtorch.rendering.inputs import pixel_arcmin_for, proximity_map  # noqa: E402
+from vrtorch.scenes.room import room_planes  # noqa: E402
 from vrtorch.rendering.settings import QUALITY  # noqa: E402
 from vrtorch.rendering.reference import render_reference  # noqa: E402
 from vrtorch.scenes import get_scene  # noqa: E402
@@ -215,6 +217,16 @@ def seed_scene(width: int, height: int) -> tuple[torch.Tensor, torch.Tensor]:
     for old, new in ROOM_REMAP_M.items():
         depth[(s.depth_m - old).abs() < 1e-4] = new
     return s.image, depth
+
+
+def seed_planes(width: int, height: int, margin_px: int) -> tuple:
+    """The planes of ``seed_scene`` (``room_planes`` moved by ROOM_REMAP_M),
+    each with what nearer planes hide of it; their pinhole view is ``seed_scene``."""
+    out = []
+    for p in room_planes(width, height, margin_px=margin_px):
+        z = ROOM_REMAP_M.get(p.distance_m, p.distance_m)
+        out.append(dataclasses.replace(p, distance_m=z, name=f"{ROOM_NAMES[p.distance_m]} at {z:g} m"))
+    return tuple(out)
 
 
 def tilted_scene(width: int, height: int, p_max: float) -> tuple[torch.Tensor, torch.Tensor]:

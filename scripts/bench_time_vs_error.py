@@ -5,9 +5,9 @@ Scenes: the built-in layered scenes (``vrtorch.bench.occlusion``: three
 planes, window, white over black), each seen by its case's eye with the
 Thibos 2002 mean higher-order aberrations (orders 3-4) added, so that ray
 PSFs are not the closed-form disk; the three planes through the built-in
-keratoconic eye (strong coma); and the built-in ``room`` (its planes moved as
-in ``scripts/bench_render.py``, cut into planes by
-``vrtorch.scenes.layered.planes_of_view``) with the Thibos mean eye at 5.7 mm,
+keratoconic eye (strong coma); and the built-in ``room`` as its own planes,
+each with what nearer ones hide of it (``vrtorch.scenes.room.room_planes``,
+moved as in ``scripts/bench_render.py``) with the Thibos mean eye at 5.7 mm,
 at two pitches (PSFs up to ~30 and ~120 px). Truth: ``render_planes_reference`` (its
 noise is printed). Every setting renders the truth's pinhole view and depth
 map with PSFs built in the call (no cache: what a fresh eye costs); the
@@ -55,7 +55,7 @@ import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchlib import Report, cpu_name, load_average, replace_section  # noqa: E402
-from bench_render import baseline_render, crop_slice, hoa_eye, seed_scene  # noqa: E402
+from bench_render import baseline_render, crop_slice, hoa_eye, seed_planes  # noqa: E402
 
 from vrtorch import load_patient  # noqa: E402
 from vrtorch.bench.baselines import seed_layers  # noqa: E402
@@ -72,7 +72,7 @@ from vrtorch.rendering.pipeline import render_plan  # noqa: E402
 from vrtorch.rendering.plan import plan_render  # noqa: E402
 from vrtorch.rendering.planes import render_planes_reference  # noqa: E402
 from vrtorch.rendering.settings import QUALITY  # noqa: E402
-from vrtorch.scenes.layered import layered_scene, planes_of_view  # noqa: E402
+from vrtorch.scenes.layered import layered_scene  # noqa: E402
 
 REGIONS = ("all", "edges", "determined")
 ROOM_FOV_DEG = 8.729  # bench_render's seed configuration: the widest PSF ~ 1/8 of the width
@@ -135,12 +135,12 @@ def cases(width: int | None) -> list[Case]:
                     f"{-1 / kc.refraction().M:.2f} m), relaxed"))
     W = width or 256
     H = max(64, round(W * 9 / 16))  # the built-in room is at least 64 px each way
-    image, depth = seed_scene(W, H)
-    out.append(Case("room", planes_of_view(image, depth, W // 6), hoa_eye(), 0.0, ROOM_FOV_DEG, W, H,
+    # The room's own planes, with what nearer planes hide of them (its view is seed_scene).
+    out.append(Case("room", seed_planes(W, H, W // 6), hoa_eye(), 0.0, ROOM_FOV_DEG, W, H,
                     "the room's six planes at 0.3 m .. inf (bench_render), 5.7 mm pupil, "
                     "Thibos mean HOA, relaxed"))
     # The same at a 4x finer pitch, the seed's 1024 px one: PSFs up to ~127 px wide.
-    out.append(Case("room, wide PSFs", planes_of_view(image, depth, W // 3), hoa_eye(), 0.0,
+    out.append(Case("room, wide PSFs", seed_planes(W, H, W // 3), hoa_eye(), 0.0,
                     ROOM_FOV_DEG / 4, W, H, "the room at the pitch of bench_render's 1024 px run "
                     "(PSFs up to ~127 px), 5.7 mm pupil, Thibos mean HOA, relaxed"))
     return out

@@ -37,6 +37,7 @@ from vrtorch.rendering.planes import PlanesReference, render_planes_reference
 from vrtorch.rendering.reference import render_reference
 from vrtorch.rendering.warp import WarpPlan, WarpReport, render_warp
 from vrtorch.scenes.layered import LayeredScene, Plane, layered_scene
+from vrtorch.scenes.room import room_planes
 
 
 __all__ = [
@@ -86,6 +87,7 @@ __all__ = [
     "render_planes_reference",
     "render_reference",
     "render_warp",
+    "room_planes",
     "thibos_mean_eye",
     "zernike",
     "zernike_basis",

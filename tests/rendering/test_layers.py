@@ -196,7 +196,8 @@ def test_occlusion_fill_extends_flat_colour_flatly_behind_nearer_layers():
     hidden[:, 20:] = 1.0
     hidden[:, 10:20] = 0.25  # nearer content over part of the layer's own pixels
     r = 6
-    premult, cover = occlusion_fill(colour, weight, hidden, r)
+    # Nothing farther is visible anywhere: the layer's share of what is seen is 1.
+    premult, cover = occlusion_fill(colour, weight, hidden, r, visible=torch.where(weight > 0, weight, 0.0))
     band = torch.zeros(H, W, dtype=torch.float64)
     band[:, :20 + r] = 1.0
     band = band * hidden
@@ -222,6 +223,31 @@ def test_occlusion_fill_takes_the_nearest_colour_behind_an_edge():
     torch.testing.assert_close(fill[:, :, 39], torch.full((1, H), 0.5, dtype=torch.float64), rtol=1e-3, atol=0)
     torch.testing.assert_close(cover[:, 32:40], torch.ones(H, 8, dtype=torch.float64))
     assert not cover[:, 40:].any()
+
+
+def test_occlusion_fill_behind_an_occluder_on_two_layers_goes_on_from_each_side():
+    # A strip (columns 24-39) in front of a near layer (rows 32-63: a table) and a
+    # farther one (rows 0-31: the wall). Behind the strip the table goes on only
+    # from its own side: fully near the bottom, not at all near the top, half at
+    # the boundary; the wall fills the rest of what the strip hides.
+    H, W = 64, 64
+    strip = torch.zeros(H, W, dtype=torch.float64)
+    strip[:, 24:40] = 1.0
+    table = torch.zeros(H, W, dtype=torch.float64)
+    table[32:] = 1.0
+    table = table * (1 - strip)
+    colour = torch.ones(1, H, W, dtype=torch.float64)
+    _, cover = occlusion_fill(colour, table, strip, 16)  # visible: 1 - strip
+    behind = cover[:, 28:36].mean(1)
+    assert float(behind[56:].min()) > 0.95  # the widest average (16 px) still sees some wall
+    assert float(behind[:8].max()) < 0.01
+    assert abs(float(behind[30:34].mean()) - 0.5) < 0.1
+    assert bool((behind[1:] >= behind[:-1] - 1e-12).all())  # grows towards the table
+    wall = (1 - strip) * (1 - table)
+    _, cover_wall = occlusion_fill(colour, wall, strip + table, 16, visible=wall)
+    # Nothing farther than the wall: it fills all it hides within its band (16 px).
+    torch.testing.assert_close(cover_wall[:48, 28:36], torch.ones(48, 8, dtype=torch.float64))
+    assert not cover_wall[48:, 28:36].any()
 
 
 @pytest.mark.parametrize("radius,scales", [(3, [4]), (4, [4]), (5, [8, 4]), (20, [32, 16, 8, 4])])

@@ -106,3 +106,38 @@ def test_planes_of_view_give_back_their_pinhole_view():
     assert torch.equal(planes[0].colour[:, 10:-10, 9], planes[0].colour[:, 10:-10, 11])
     with pytest.raises(ArgumentError, match="margin_px"):
         planes_of_view(room.image, room.depth_m, -1)
+
+
+def test_room_planes_keep_what_nearer_objects_hide():
+    from vrtorch.scenes import get_scene, room_planes
+    from vrtorch.scenes.layered import pinhole_view
+    from vrtorch.scenes.room import Z_PAGE, Z_PHONE, Z_TABLE, Z_WALL
+
+    W, H = 160, 90
+    room = get_scene("room", width=W, height=H)
+    planes = room_planes(W, H, margin_px=12)
+    by_z = {p.distance_m: p for p in planes}
+    assert [p.distance_m for p in planes] == sorted(by_z, reverse=True)  # far first
+    assert {float(torch.tensor(z)) for z in by_z} == set(room.depth_m.flatten().tolist())  # float32 depth
+    # Their pinhole view is the room's picture (the same painting, composited by plane).
+    image, depth = pinhole_view(planes, W, H)
+    torch.testing.assert_close(image, room.image, rtol=0, atol=1e-6)
+    frame = (slice(12, 12 + H), slice(12, 12 + W))
+    # The depths differ only on outline pixels (point-sampled against most visible).
+    partial = torch.stack([(p.alpha[frame] > 0) & (p.alpha[frame] < 1) for p in planes]).any(0)
+    differ = (depth != room.depth_m)[0, 0]
+    assert bool(differ.any()) and not bool((differ & ~partial).any())
+    # Hidden content is there: the wall behind the phone, the table under the page,
+    # the landscape behind the whole wall; the window opening is cut out of the wall.
+    phone = room.object("phone").box_px
+    centre = (int((phone[1] + phone[3]) / 2), int((phone[0] + phone[2]) / 2))
+    assert float(by_z[Z_PHONE].alpha[frame][centre]) == 1.0
+    assert float(by_z[Z_WALL].alpha[frame][centre]) == 1.0
+    page = room.object("page").box_px
+    below = (min(H - 1, int(page[3]) - 1), int((page[0] + page[2]) / 2))
+    assert float(by_z[Z_PAGE].alpha[frame][below]) == 1.0 and float(by_z[Z_TABLE].alpha[frame][below]) == 1.0
+    assert bool((by_z[math.inf].alpha[frame] == 1).all())
+    window = room.object("window").box_px
+    inside = (int((window[1] + window[3]) / 2) + 2, int(window[0]) + 3)
+    assert float(by_z[Z_WALL].alpha[frame][inside]) == 0.0
+    assert bool((room.depth_m[0, 0][inside] == math.inf))

@@ -131,7 +131,8 @@ def execute(plan: RenderPlan, image: Tensor, depth_m: Tensor, psfs) -> RenderRes
             # The share of layer s + 1 rides along as a colour channel, so the fill
             # behind nearer slabs carries the local depth fraction too.
             data = torch.cat([padded[b][(slice(None), *region)], frac[region][None]])
-            premult, cover = occlusion_fill(data, own_r, hidden[region] * fill_zone[region], fill)
+            premult, cover = occlusion_fill(data, own_r, hidden[region] * fill_zone[region], fill,
+                                            1 - hidden[region])
             hidden[region] += own_r
             nearest_radius = max(nearest_radius, r_s)
             upper = premult[C] / cover.clamp_min(torch.finfo(image.dtype).tiny)

@@ -179,16 +179,21 @@ def occlusion_zone(t: Tensor, jump: float, radius: int) -> tuple[Tensor, Tensor]
     return fill, hide
 
 
-def occlusion_fill(colour: Tensor, weight: Tensor, hidden: Tensor, radius: int) -> tuple[Tensor, Tensor]:
+def occlusion_fill(colour: Tensor, weight: Tensor, hidden: Tensor, radius: int,
+                   visible: Tensor | None = None) -> tuple[Tensor, Tensor]:
     """Extend a layer behind nearer layers so that blur can spread from behind occluders.
 
     Args:
         colour: (C, H, W) image colour (not premultiplied).
         weight: (H, W) this layer's weight w.
-        hidden: (H, W) total weight of nearer layers at each pixel (<= 1 - w).
+        hidden: (H, W) total weight of nearer layers at each pixel (<= 1 - w)
+            where it is to be filled (zero where no fill is wanted).
         radius: how far (pixels) the layer is extended beyond its own pixels:
             its own blur radius plus the nearer layers' (the band through which
             anything behind a blurred edge can be seen).
+        visible: (H, W) weight of this layer and the farther ones at each
+            pixel (one less the nearer layers' weight, wherever it is filled
+            or not); default ``1 - hidden``.
 
     Returns:
         ``(premultiplied (C, H, W), coverage (H, W))``: ``w * colour`` plus, in
@@ -196,22 +201,33 @@ def occlusion_fill(colour: Tensor, weight: Tensor, hidden: Tensor, radius: int) 
         colour (where it has some weight) or the normalised local average of it
         at the finest scale that reaches (push-pull): the content just behind
         an edge is best guessed from the visible content nearest to it, the
-        farther band from ever wider averages (``FILL_SCALES_PX``).
+        farther band from ever wider averages (``FILL_SCALES_PX``). The band's
+        coverage is the layer's share of the visible content there, averaged
+        the same way: behind an occluder that straddles this layer and a
+        farther one, each goes on behind it from its own side (a table under
+        a page, the wall above it), instead of the nearer one hiding all.
     """
     own = weight > 0
     band = _dilate(own.to(weight.dtype), radius) * hidden
     premult = weight * colour
     if not bool((band > 0).any()):
         return premult, weight
-    # Where even the widest average saw none of the layer, its mean colour stands in.
+    if visible is None:
+        visible = 1 - hidden
+    # Where even the widest average saw none of the layer, its mean colour and share stand in.
     fill = (premult.sum((-2, -1), keepdim=True) / weight.sum()).expand_as(colour)
+    share = weight.sum() / visible.sum().clamp_min(weight.sum())
     scales = [FILL_SCALES_PX[0]]
     while scales[-1] < radius:
         scales.append(FILL_SCALES_PX[1] * scales[-1])
-    data = torch.cat([premult, weight[None]])
+    data = torch.cat([premult, weight[None], visible[None]])
     for scale in reversed(scales):  # coarse to fine: finer averages take over where they see enough
         avg = _smooth(data, scale)
-        trust = (avg[-1:] / FILL_SUPPORT).clamp(0, 1)
-        fill = trust * (avg[:-1] / avg[-1:].clamp_min(1e-6)) + (1 - trust) * fill
+        w_avg, v_avg = avg[-2:-1], avg[-1]
+        trust = (w_avg / FILL_SUPPORT).clamp(0, 1)
+        fill = trust * (avg[:-2] / w_avg.clamp_min(1e-6)) + (1 - trust) * fill
+        trust_v = (v_avg / FILL_SUPPORT).clamp(0, 1)
+        share = trust_v * (w_avg[0] / v_avg.clamp_min(1e-6)).clamp(0, 1) + (1 - trust_v) * share
     fill = torch.where(own, colour, fill)
+    band = band * torch.where(own, 1.0, share)
     return premult + band * fill, weight + band

@@ -30,7 +30,7 @@ from vrtorch.scenes.glyphs import (
     tumbling_e,
 )
 from vrtorch.scenes.room import FOV_DEG as ROOM_FOV_DEG
-from vrtorch.scenes.room import room_scene
+from vrtorch.scenes.room import room_planes, room_scene
 
 __all__ = [
     "Scene",
@@ -52,6 +52,7 @@ __all__ = [
     "font_glyph",
     "text_bitmap",
     "Plane",
+    "room_planes",
     "LayeredScene",
     "LAYERED_SCENES",
     "layered_scene",

@@ -19,6 +19,13 @@ smooth fields. Depth is point-sampled at pixel centres: a pixel gets the depth
 of the last surface painted over its centre (surfaces are painted far to
 near, and a window opening is painted over the wall it is cut into).
 Colours are linear light in [0, 1]; compositing is ``c (1 - a) + colour a``.
+
+A canvas made with ``layered=True`` also keeps every distance's plane on its
+own (premultiplied colour and coverage): what is painted lands on the plane
+of its depth (the ``depth_m`` given, else the rectangle's own distance), and
+cuts through the nearer planes painted before it (a window opening through
+its wall), while farther planes keep what it hides. Those planes are a
+scene with its hidden content, the input of ``render_planes_reference``.
 """
 from __future__ import annotations
 
@@ -30,6 +37,7 @@ import numpy as np
 import torch
 
 from vrtorch.errors import ArgumentError
+from vrtorch.scenes.layered import Plane
 
 __all__ = ["Rect", "SceneObject", "ChartRow", "Scene", "Canvas"]
 
@@ -183,12 +191,14 @@ class Canvas:
         fov_deg: horizontal field of view, degrees.
     """
 
-    def __init__(self, width: int, height: int, fov_deg: float):
+    def __init__(self, width: int, height: int, fov_deg: float, *, layered: bool = False):
         self.width, self.height, self.fov_deg = int(width), int(height), float(fov_deg)
         self.f_px = self.width / (2 * math.tan(math.radians(fov_deg) / 2))
         self.rgb = np.zeros((3, self.height, self.width))
         self.depth = np.full((self.height, self.width), math.inf)
         self.objects: list[SceneObject] = []
+        # distance (m) -> [premultiplied colour (3, H, W), coverage (H, W)]
+        self.layers: dict[float, list[np.ndarray]] | None = {} if layered else None
 
     # geometry ---------------------------------------------------------------
     @property
@@ -207,18 +217,32 @@ class Canvas:
                 self.width / 2 + s * (r.x_m + r.w_m / 2), self.height / 2 - s * (r.y_m - r.h_m / 2))
 
     # painting ---------------------------------------------------------------
-    def _composite(self, i0: int, j0: int, alpha: np.ndarray, colour) -> None:
+    def _composite(self, i0: int, j0: int, alpha: np.ndarray, colour, plane_m: float) -> None:
         if alpha.size == 0:
             return
         # Coverage is an area fraction; clip only its float rounding (~1e-15).
         alpha = np.clip(alpha, 0.0, 1.0)
         h, w = alpha.shape
-        region = self.rgb[:, i0:i0 + h, j0:j0 + w]
+        box = (slice(i0, i0 + h), slice(j0, j0 + w))
         col = np.asarray(colour, dtype=np.float64)
         if col.ndim == 1:
             col = col[:, None, None]
+        region = self.rgb[(slice(None), *box)]
         region *= 1.0 - alpha
         region += alpha * col
+        if self.layers is None:
+            return
+        for z, (premult, cover) in self.layers.items():
+            if z < plane_m:  # painted over a nearer plane: cut through it
+                premult[(slice(None), *box)] *= 1.0 - alpha
+                cover[box] *= 1.0 - alpha
+        if plane_m not in self.layers:
+            self.layers[plane_m] = [np.zeros_like(self.rgb), np.zeros_like(self.depth)]
+        premult, cover = self.layers[plane_m]
+        premult[(slice(None), *box)] *= 1.0 - alpha
+        premult[(slice(None), *box)] += alpha * col
+        cover[box] *= 1.0 - alpha
+        cover[box] += alpha
 
     def _set_depth(self, r: Rect, depth_m: float, inside: Callable | None = None) -> None:
         u0, v0, u1, v1 = self.box(r)
@@ -236,20 +260,23 @@ class Canvas:
 
     def rect(self, r: Rect, colour: Color, *, depth_m: float | None = None) -> None:
         """Fill ``r`` with ``colour``; set the depth to ``depth_m`` under it unless None."""
-        self.bitmap(r, np.ones((1, 1), dtype=bool), colour)
+        self._bitmap(r, np.ones((1, 1), dtype=bool), colour, r.z_m if depth_m is None else depth_m)
         if depth_m is not None:
             self._set_depth(r, depth_m)
 
     def bitmap(self, r: Rect, mask: np.ndarray, colour: Color) -> None:
         """Paint the ``True`` cells of ``mask`` ``(rows, cols)``, stretched over
         ``r``, with exact area coverage. Decoration only: depth is unchanged."""
+        self._bitmap(r, mask, colour, r.z_m)
+
+    def _bitmap(self, r: Rect, mask: np.ndarray, colour: Color, plane_m: float) -> None:
         mask = np.asarray(mask, dtype=np.float64)
         if mask.size == 0:
             return
         u0, v0, u1, v1 = self.box(r)
         i0, ay = _overlap_matrix(v0, v1, mask.shape[0], self.height)
         j0, ax = _overlap_matrix(u0, u1, mask.shape[1], self.width)
-        self._composite(i0, j0, ay @ mask @ ax.T, colour)
+        self._composite(i0, j0, ay @ mask @ ax.T, colour, plane_m)
 
     def _subsamples(self, u0, v0, u1, v1, ss):
         j0, j1 = max(0, math.floor(u0)), min(self.width, math.ceil(u1))
@@ -277,7 +304,7 @@ class Canvas:
         col = col.reshape(3, i1 - i0, ss, j1 - j0, ss).mean(axis=(2, 4))
         _, ay = _overlap_matrix(v0, v1, 1, self.height)
         _, ax = _overlap_matrix(u0, u1, 1, self.width)
-        self._composite(i0, j0, ay @ ax.T, col)
+        self._composite(i0, j0, ay @ ax.T, col, r.z_m if depth_m is None else depth_m)
         if depth_m is not None:
             self._set_depth(r, depth_m)
 
@@ -295,7 +322,7 @@ class Canvas:
         hit = inside(s, t) & (s >= 0) & (s < 1) & (t >= 0) & (t < 1)
         hit = np.broadcast_to(hit, (v.size, u.size)).astype(np.float64)
         alpha = hit.reshape(i1 - i0, ss, j1 - j0, ss).mean(axis=(1, 3))
-        self._composite(i0, j0, alpha, colour)
+        self._composite(i0, j0, alpha, colour, r.z_m if depth_m is None else depth_m)
         if depth_m is not None:
             self._set_depth(r, depth_m, inside)
 
@@ -324,6 +351,19 @@ class Canvas:
         r = r_line.child(0.0, 0.0, bm.shape[1] * unit, cap_m)
         self.bitmap(r, bm, colour)
         return r
+
+    def planes(self) -> tuple[Plane, ...]:
+        """The planes of a ``layered`` canvas, far first, as frame-sized
+        float32 ``Plane`` (straight colour, coverage)."""
+        if self.layers is None:
+            raise ArgumentError("Canvas.planes: the canvas was made without layered=True")
+        out = []
+        for z in sorted(self.layers, reverse=True):
+            premult, cover = self.layers[z]
+            colour = np.where(cover > 0, premult / np.maximum(cover, 1e-12), 0.0)
+            out.append(Plane(z, torch.from_numpy(np.clip(colour, 0.0, 1.0).astype(np.float32)),
+                             torch.from_numpy(np.clip(cover, 0.0, 1.0).astype(np.float32)), f"{z:g} m"))
+        return tuple(out)
 
     def to_scene(self, name: str, description: str, chart_rows=()) -> Scene:
         lo, hi = float(self.rgb.min()), float(self.rgb.max())

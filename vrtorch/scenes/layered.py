@@ -41,7 +41,7 @@ from torch import Tensor
 from vrtorch.errors import ArgumentError, ShapeError, check_choice
 from vrtorch.scenes.textures import disk_mask, text_mask, tinted_texture
 
-__all__ = ["Plane", "LayeredScene", "pinhole_view", "planes_of_view", "near_to_far", "plane_margin",
+__all__ = ["Plane", "LayeredScene", "pinhole_view", "planes_of_view", "with_margin", "near_to_far", "plane_margin",
            "layered_scene", "LAYERED_SCENES"]
 
 
@@ -163,8 +163,9 @@ def planes_of_view(image: Tensor, depth_m: Tensor, margin_px: int) -> tuple[Plan
 
     Content hidden behind nearer planes is absent (alpha 0), so the truth of
     these planes is that of any scene with this pinhole view on exactly the
-    pixels it marks ``determined``. ``pinhole_view`` of the result gives back
-    ``image`` and ``depth_m``.
+    pixels it marks ``determined`` (``room_planes`` draws the room's planes
+    with what they hide). ``pinhole_view`` of the result gives back ``image``
+    and ``depth_m``.
 
     Args:
         image: (1, C, H, W) linear light; depth_m: (1, 1, H, W) metres (> 0, ``inf`` allowed).
@@ -174,18 +175,24 @@ def planes_of_view(image: Tensor, depth_m: Tensor, margin_px: int) -> tuple[Plan
         raise ShapeError("image", "(1, C, H, W)", image.shape)
     if tuple(depth_m.shape) != (1, 1, *image.shape[-2:]):
         raise ShapeError("depth_m", f"(1, 1, {image.shape[-2]}, {image.shape[-1]})", depth_m.shape)
+    distances = sorted(set(depth_m.flatten().tolist()), reverse=True)
+    return with_margin([Plane(d, image[0], (depth_m[0, 0] == d).to(image.dtype), f"{d:g} m")
+                        for d in distances], margin_px)
+
+
+def with_margin(planes, margin_px: int) -> tuple[Plane, ...]:
+    """``planes`` (frame-sized textures) with colour and alpha extended
+    ``margin_px`` beyond the frame on every side by reflection (``render``'s
+    own borders; replication where the margin exceeds the frame)."""
     if not (isinstance(margin_px, int) and 0 <= margin_px <= 4096):
         raise ArgumentError(f"margin_px: expected an integer in [0, 4096] pixels, got {margin_px!r}")
-    mode = "reflect" if margin_px < min(image.shape[-2:]) else "replicate"
-    pad = (margin_px,) * 4
+    if not margin_px:
+        return tuple(planes)
+    def grow(t: Tensor) -> Tensor:  # (C, h, w)
+        mode = "reflect" if margin_px < min(t.shape[-2:]) else "replicate"
+        return F.pad(t[None], (margin_px,) * 4, mode=mode)[0]
 
-    def grow(t: Tensor) -> Tensor:
-        return F.pad(t, pad, mode=mode)[0] if margin_px else t[0]
-
-    colour = grow(image)
-    distances = sorted(set(depth_m.flatten().tolist()), reverse=True)
-    return tuple(Plane(d, colour, grow((depth_m == d).to(image.dtype))[0], f"{d:g} m")
-                 for d in distances)
+    return tuple(Plane(p.distance_m, grow(p.colour), grow(p.alpha[None])[0], p.name) for p in planes)
 
 
 @dataclass(frozen=True, eq=False)

@@ -14,10 +14,12 @@ import math
 
 import numpy as np
 
+from vrtorch.errors import ArgumentError, check_integer, check_range
 from vrtorch.scenes.canvas import Canvas, Rect, Scene
 from vrtorch.scenes.chart import describe_rows, draw_chart
+from vrtorch.scenes.layered import Plane, with_margin
 
-__all__ = ["room_scene", "FOV_DEG", "PAGE_LINES", "PHONE_LINES"]
+__all__ = ["room_scene", "room_planes", "FOV_DEG", "PAGE_LINES", "PHONE_LINES"]
 
 FOV_DEG = 60.0  # default horizontal field, degrees
 Z_WALL, Z_SIDEBOARD, Z_TABLE, Z_PAGE, Z_PHONE = 6.0, 3.0, 1.2, 0.4, 0.3
@@ -251,8 +253,32 @@ def room_scene(width: int, height: int, fov_deg: float = FOV_DEG) -> Scene:
     """Render the room at ``width x height`` pixels through a ``fov_deg``
     horizontal field (default 60 degrees)."""
     cv = Canvas(width, height, fov_deg)
+    desc, rows = _paint(cv)
+    return cv.to_scene("room", desc, rows)
+
+
+def room_planes(width: int, height: int, fov_deg: float = FOV_DEG, *, margin_px: int = 0) -> tuple[Plane, ...]:
+    """The room as its planes, one per distance, far first, each with what
+    nearer objects hide of it (the wall behind the sideboard, the table under
+    the page and the phone, the landscape behind the wall): a scene with the
+    room's pinhole view whose truth (``render_planes_reference``) is known at
+    depth edges too, not only where the view shows everything. Textures are
+    extended ``margin_px`` beyond the frame by reflection (``with_margin``)."""
+    width = check_integer("room_planes width", width, 16, 8192)
+    height = check_integer("room_planes height", height, 16, 8192)
+    check_range("room_planes fov_deg", fov_deg, 0.0, 179.0, "degrees", ArgumentError, low_open=True)
+    cv = Canvas(width, height, fov_deg, layered=True)
+    _paint(cv)
+    return with_margin(cv.planes(), margin_px)
+
+
+def _paint(cv: Canvas) -> tuple[str, tuple]:
     hx, hy = cv.half_tan
     wall = Rect.from_tan(Z_WALL, -hx * 1.2, hy * 1.2, hx * 1.2, -hy * 1.2)
+    if cv.layers is not None:
+        # The landscape goes on behind the wall: pixels near the window see past
+        # its edges through the pupil. The wall covers it wholly in the view.
+        cv.field(wall, _landscape, depth_m=math.inf)
     cv.surface("wall", wall, fn=_wall_fn, ss=1, description=f"back wall at {Z_WALL:g} m")
     window = _window(cv)
     _picture(cv)
@@ -262,7 +288,7 @@ def room_scene(width: int, height: int, fov_deg: float = FOV_DEG) -> Scene:
     _page(cv)
     _phone(cv)
     desc = (
-        f"Room seen by a pinhole eye, horizontal fov {fov_deg:g} deg, pixel pitch "
+        f"Room seen by a pinhole eye, horizontal fov {cv.fov_deg:g} deg, pixel pitch "
         f"{cv.pixel_arcmin:.3f} arcmin. Back wall at {Z_WALL:g} m with a Sloan chart "
         f"({board.w_m * 100:.0f} x {board.h_m * 100:.0f} cm board, centre 4 deg up), a "
         f"{window}, a picture; a sideboard with books and a vase at {Z_SIDEBOARD:g} m; a table "
@@ -270,4 +296,4 @@ def room_scene(width: int, height: int, fov_deg: float = FOV_DEG) -> Scene:
         f"{Z_PHONE:g} m low right. Chart rows drawn (a 20/20 letter is 5 arcmin at 6 m): "
         f"{describe_rows(rows)}."
     )
-    return cv.to_scene("room", desc, rows)
+    return desc, rows
