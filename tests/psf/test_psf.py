@@ -267,6 +267,21 @@ def test_window_margins_rays_one_pixel_waves_ten_lambda_over_p_at_least_two():
     assert psf_stack(flat, [0.0], 2.0, method="wave").meta["windows"] == [5]
 
 
+@pytest.mark.parametrize("depths", [60, 5000])  # one trace of all depths, or (over TRACE_ALL_MAX) each alone
+def test_defocus_windows_are_the_disk_radius_plus_one_pixel_each_side(depths):
+    """A flat eye's defocus disk at Delta D has radius p Delta D / 2 mrad; with
+    rays each window is 2 ceil(r + 1) + 1 px. Depths chosen at r = n + 1/2 px
+    (n = 0..49) give 2 n + 5 exactly, however many depths a request holds."""
+    from vrtorch.psf.build import TRACE_ALL_MAX, slice_windows
+
+    assert 60 < TRACE_ALL_MAX < 5000
+    flat = Wavefront.from_zernike({}, pupil_mm=4.0)
+    k = torch.arange(depths)
+    r = 0.5 + (k % 50).double()
+    prox = 2 * r * (1.0 * ARCMIN_RAD * 1e3) / 4.0  # 1 arcmin pixels
+    assert slice_windows(flat, prox.tolist(), 1.0) == (2 * (k % 50) + 5).tolist()
+
+
 def test_slice_windows_infers_chromatic_aberration_and_takes_a_size():
     """An eye's LCA widens its RGB windows (a camera's does not); a given size is
     every window, however wide the PSF would be, from 1 to 2047 px."""
