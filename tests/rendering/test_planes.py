@@ -301,3 +301,87 @@ def test_bad_inputs_are_clear_errors():
         Plane(1.0, tex, torch.full(tex.shape[-2:], 1.5, dtype=torch.float64))
     with pytest.raises(ArgumentError, match="channels: expected one of"):
         render_planes_reference([Plane(1.0, tex)], eye, channels="grey", **kw)
+
+
+def test_argument_ranges_are_exact_and_named():
+    """fov_deg in (0, 179] degrees, accommodation in [0, 30] D, samples >= 1:
+    each bound accepted exactly at its edge, refused just past it with the
+    message naming the argument, range and unit."""
+    eye, tex = coma_eye(), texture()
+    kw = dict(width=W, height=H, samples=2, replicates=2)
+    ok = [dict(fov_deg=179.0), dict(fov_deg=FOV, samples=1),
+          dict(fov_deg=FOV, accommodation=30.0, planes=[Plane(1 / 30, tex)])]  # in focus at 30 D
+    bad = [(dict(fov_deg=0.0), "fov_deg: expected a value in (0, 179] degrees, got 0.0"),
+           (dict(fov_deg=179.01), "fov_deg: expected a value in (0, 179] degrees, got 179.01"),
+           (dict(fov_deg=FOV, accommodation=-1e-9), "accommodation: expected a value in [0, 30] D, got -1e-09"),
+           (dict(fov_deg=FOV, accommodation=30.01), "accommodation: expected a value in [0, 30] D, got 30.01"),
+           (dict(fov_deg=FOV, samples=0), "samples: expected an integer >= 1, got 0")]
+    for args in ok:
+        planes = args.pop("planes", [Plane(1.0, tex)])
+        assert render_planes_reference(planes, eye, **{**kw, **args}).image.shape == (1, 1, H, W)
+    for args, message in bad:
+        with pytest.raises(ArgumentError) as info:
+            render_planes_reference([Plane(1.0, tex)], eye, **{**kw, **args})
+        assert str(info.value) == message
+
+
+def test_defaults_pupil_chunks_and_what_the_reference_reports():
+    """Defaults are 4096 samples at seed 0; ``pupil_mm`` rescales the eye; chunking
+    the rays changes nothing but rounding; the largest shift lies just inside the
+    defocus rim p D / 2; the masks mark what they say at known pixels."""
+    tex = texture()
+    kw = dict(fov_deg=FOV, width=W, height=H)
+    eye6 = Wavefront.from_zernike({(2, 0): 0.5, (3, 1): 0.2}, pupil_mm=6.0)
+    assert torch.equal(render_planes_reference([Plane(1.0, tex)], eye6, pupil_mm=4.0, samples=64, **kw).image,
+                       render_planes_reference([Plane(1.0, tex)], eye6.rescale(4.0), samples=64, **kw).image)
+    flat = Wavefront.from_zernike({}, pupil_mm=4.0)
+    d = render_planes_reference([Plane(1.0, tex)], flat, **kw)
+    assert d.samples == 4096
+    assert torch.equal(d.image, render_planes_reference([Plane(1.0, tex)], flat, samples=4096, seed=0, **kw).image)
+    rim = 1.0 * 2.0 / pitch_mrad()  # 1 D over a 2 mm pupil radius, in pixels
+    assert 0.95 * rim < d.max_shift_px <= rim
+
+    m = 12  # a texture margin other than the frame's half height
+    alpha = torch.zeros(H + 2 * m, W + 2 * m, dtype=torch.float64)
+    alpha[m + 8:m + 30, m + 10:m + 30] = 1.0  # frame rows 8-29, columns 10-29
+    planes = [Plane(0.5, texture(seed=12, h=H + 2 * m, w=W + 2 * m), alpha),
+              Plane(4.0, texture(seed=10, h=H + 2 * m, w=W + 2 * m))]
+    kw.update(samples=256, seed=8)
+    ref = render_planes_reference(planes, coma_eye(), **kw)
+    assert ref.max_shift_px < 4  # the occluder's blur reaches under 4 px
+    det, in_frame, mixed = ref.determined[0, 0], ref.in_frame[0, 0], ref.mixed[0, 0]
+    assert bool(det[19, 20]) and not bool(mixed[19, 20])  # inside the occluder: only it is seen
+    assert bool(mixed[19, 10])  # on its left edge both planes are
+    assert bool(in_frame[4:-4, 4:-4].all()) and not bool(in_frame[H - 1, W - 1])  # corners sample outside
+    assert not bool(mixed[H - 1, W - 1]) and not bool(mixed[2, 45])
+    chunked = render_planes_reference(planes, coma_eye(), chunk_elements=1, **kw)
+    assert float((chunked.image - ref.image).abs().max()) < 1e-12
+
+
+def test_stiles_crawford_spot_moment_and_exact_sums_whatever_the_sample_count():
+    """A point on a plane 4 D out of focus through a flat 6 mm pupil images to the
+    pupil, scaled: its second moment is E[r^2] (4 D / pitch)^2 plus the bilinear
+    texel's 2 x 1/6 px^2, with E[r^2] = R^2 / 2 unweighted and, with the
+    Stiles-Crawford weight 10^(-rho r^2) (rho = 0.041 mm^-2, a = rho ln 10),
+    1 / a - R^2 e^(-a R^2) / (1 - e^(-a R^2)). A flat field stays flat to
+    rounding in float64 with Stiles-Crawford weights (whose sums are not exact in
+    float32); the RGB truth reports the samples asked for."""
+    kw = dict(fov_deg=FOV, width=W, height=H)
+    point = torch.zeros(1, H + 2 * M, W + 2 * M, dtype=torch.float64)
+    point[0, M + H // 2, M + W // 2] = 1.0
+    R, a = 3.0, 0.041 * math.log(10)
+    px_per_mm = 4.0 / pitch_mrad()  # 4 D of defocus: 4 mrad of ray angle per mm of pupil radius
+    want = {False: R * R / 2, True: 1 / a - R * R * math.exp(-a * R * R) / (1 - math.exp(-a * R * R))}
+    yy, xx = torch.meshgrid(torch.arange(H, dtype=torch.float64), torch.arange(W, dtype=torch.float64),
+                            indexing="ij")
+    for sc, e_r2 in want.items():
+        img = render_planes_reference([Plane(0.25, point)], Wavefront.from_zernike({}, pupil_mm=6.0),
+                                      samples=4096, stiles_crawford=sc, **kw).image[0, 0]
+        cy, cx = float((img * yy).sum()), float((img * xx).sum())
+        m2 = float((img * ((yy - cy) ** 2 + (xx - cx) ** 2)).sum())
+        assert m2 - 1 / 3 == pytest.approx(e_r2 * px_per_mm ** 2, rel=5e-3)
+    field = render_planes_reference([Plane(1.0, torch.full_like(point, 0.6))], coma_eye(), samples=300,
+                                    stiles_crawford=True, **kw)
+    torch.testing.assert_close(field.image, torch.full_like(field.image, 0.6), rtol=0, atol=1e-12)
+    rgb = render_planes_reference([Plane(1.0, texture(C=3))], coma_eye(), samples=64, channels="rgb", **kw)
+    assert rgb.samples == 64 and rgb.image.shape == (1, 3, H, W)
