@@ -217,3 +217,18 @@ def test_the_budget_counts_the_half_spectrum_of_an_odd_fft_width(monkeypatch):
     # A 14 x 15 FFT: 15 // 2 + 1 = 8 complex columns, so 4 channels fit 4 x 3 x 14 x 8 x 16 bytes.
     convolve_jobs(jobs, memory_bytes=4 * 3 * 14 * 8 * 16)
     assert calls == [2]
+
+
+@pytest.mark.parametrize("fit,chunks", [(2, [2, 2]), (3, [3, 1]), (0, [1, 1, 1, 1])])
+def test_float32_chunks_count_every_channel_and_complex64_spectra(monkeypatch, fit, chunks):
+    """Four one-channel float32 jobs on a 14 x 14 FFT: a channel's input, product
+    and output spectra are 3 x 14 x 8 complex64 (8 bytes), so a budget of ``fit``
+    channels' worth cuts chunks after every ``fit`` jobs; a budget below one
+    channel still convolves one job at a time."""
+    calls = []
+    chunk = convolve._fft_chunk
+    monkeypatch.setattr(convolve, "_fft_chunk", lambda jobs, *a: calls.append(len(jobs)) or chunk(jobs, *a))
+    g = torch.Generator().manual_seed(9)
+    jobs = [ConvJob(torch.rand(1, 10, 10, generator=g), asymmetric_kernel(9).float(), 0) for _ in range(4)]
+    convolve_jobs(jobs, memory_bytes=max(1, fit * 3 * 14 * 8 * 8))
+    assert calls == chunks

@@ -22,12 +22,12 @@ def _optics(dtype=torch.float64):
             ThinLens(50.0, 2.8, focus_m=1.0)]
 
 
-@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
-def test_one_eye_per_image_equals_rendering_each_alone(dtype):
+@pytest.mark.parametrize("dtype,pupil_mm", [(torch.float64, None), (torch.float32, None), (torch.float64, 3.0)])
+def test_one_eye_per_image_equals_rendering_each_alone(dtype, pupil_mm):
     image, depth = _scene(dtype=dtype)
     before = image.clone()
     optics = _optics(dtype)
-    kw = dict(fov_deg=6.0, quality="draft", accommodation=0.5)
+    kw = dict(fov_deg=6.0, quality="draft", accommodation=0.5, pupil_mm=pupil_mm)
     got = render(image, depth, optics, **kw)
     assert torch.equal(image, before)
     assert isinstance(got.report, list) and len(got.report) == 3
@@ -72,3 +72,27 @@ def test_one_eye_per_image_with_its_own_focus_and_one_ray_seed():
         assert got.report[b].plan.accommodation == acc
     with pytest.raises(ArgumentError, match="one per image"):
         render(image[:2], depth[:2], optics, fov_deg=6.0, accommodation=[0.0])
+
+
+def test_an_empty_batch_with_no_optics_is_an_empty_image():
+    image, depth = _scene()
+    got = render(image[:0], depth[:0], [], fov_deg=6.0)
+    assert got.image.shape == (0, 3, 40, 48) and got.report == []
+
+
+def test_eyes_with_gradients_take_the_pupil_asked_for():
+    """Coefficients that require gradients are built live, per eye, at ``pupil_mm``:
+    the same pixels as each eye alone, and not those of the measured pupil."""
+    image, depth = _scene(B=2)
+    leaves = [torch.tensor([0.0, 0.0, 0.0, 0.0, 0.6, 0.1], dtype=torch.float64, requires_grad=True),
+              torch.tensor([0.0, 0.0, 0.0, 0.1, -0.4, 0.0], dtype=torch.float64, requires_grad=True)]
+    eyes = [Wavefront(leaves[0], 6.0), Wavefront(leaves[1], 5.0)]
+    kw = dict(fov_deg=6.0, quality="draft", pupil_mm=3.0)
+    got = render(image, depth, eyes, **kw).image
+    for b, eye in enumerate(eyes):
+        alone = render(image[b:b + 1], depth[b:b + 1], eye, **kw).image
+        torch.testing.assert_close(got[b:b + 1], alone, rtol=0, atol=1e-12)
+        full = render(image[b:b + 1], depth[b:b + 1], eye, fov_deg=6.0, quality="draft").image
+        assert float((full - alone).detach().abs().max()) > 1e-3
+    got.sum().backward()
+    assert all(c.grad is not None and bool(c.grad.abs().sum() > 0) for c in leaves)
