@@ -117,10 +117,12 @@ def test_batched_equals_one_by_one():
         assert torch.allclose(both[b:b + 1], one, atol=1e-6)
 
 
-def test_a_batch_of_every_kind_of_depth_equals_each_image_alone():
-    """One eye for a batch whose images take each path of execute: a plane on one
-    layer (its colour convolved alone), a tilted plane (layers that add), a depth
-    jump (slabs, fill and 'over'), then another plane: each as it renders alone."""
+@pytest.mark.parametrize("assignment", ["soft", "hard"])
+def test_a_batch_of_every_kind_of_depth_equals_each_image_alone(assignment):
+    """One eye for a batch whose images take each path of execute: a plane (with
+    hard layers on one layer: its colour convolved alone), a tilted plane (layers
+    that add), a depth jump (slabs, fill and 'over'), then another plane: each as
+    it renders alone."""
     eye = Wavefront.from_refraction(-1.0, pupil_mm=4.0)
     img = textured(B=4, H=48, W=64)
     depth = torch.empty(4, 1, 48, 64)
@@ -128,11 +130,14 @@ def test_a_batch_of_every_kind_of_depth_equals_each_image_alone():
     depth[1] = 1.0 / torch.linspace(0.2, 1.6, 64)  # continuous: no jump
     depth[2] = blocky_depth(H=48, W=64)[0]
     depth[3] = 0.5
-    both = render(img, depth, eye, fov_deg=FOV, quality="draft")
+    kw = dict(fov_deg=FOV, quality="draft", assignment=assignment)
+    both = render(img, depth, eye, **kw)
     for b in range(4):
-        one = render(img[b:b + 1], depth[b:b + 1], eye, fov_deg=FOV, quality="draft")
+        one = render(img[b:b + 1], depth[b:b + 1], eye, **kw)
         torch.testing.assert_close(both.image[b:b + 1], one.image, rtol=0, atol=1e-6)
     assert [bool(x) for x in both.report.plan.occlusion] == [False, False, True, False]
+    planes = [sum(b in layer.images for layer in both.report.plan.layers) for b in (0, 3)]
+    assert planes == ([1, 1] if assignment == "hard" else [2, 2])
 
 
 def test_float32_close_to_float64_and_dtype_follows_input():
