@@ -331,3 +331,67 @@ def test_eyes_beyond_the_monomial_order_trace_the_same_defocus_disk():
     x = torch.arange(st.size, dtype=torch.float64) - h
     var_x, var_y = float((p.sum(0) * x**2).sum()), float((p.sum(1) * x**2).sum())
     assert var_x == pytest.approx(var_y, rel=0.02)
+
+
+def _ray_psfs(eye, defocus, size, pitch_mrad, rays, **kw):
+    from vrtorch.psf.rays import ray_psfs
+
+    return ray_psfs(eye, torch.as_tensor(defocus, dtype=eye.dtype), size, pitch_mrad, rays=rays,
+                    generator=torch.Generator().manual_seed(3), **kw)
+
+
+@pytest.mark.parametrize("eye, delta, rays, pitch_mrad, stiles_crawford", [
+    # Stiles-Crawford weights times the mask of the rays that leave the window.
+    (Wavefront.from_zernike({(2, 0): 0.3, (3, 1): 0.2}, pupil_mm=4.0), 1.0, 4096, 0.1, True),
+    # A -1 D eye's rays leave at +(x, y) mrad and delta adds -delta (x, y): at -1 D they
+    # reach 2 r = 4 mrad (40 px) from the centre; they would meet there at +1 D.
+    (Wavefront.from_refraction(-1.0, pupil_mm=4.0), -1.0, 4096, 0.1, False),
+    # Four rays 50 to 200 px out (0.01 mrad pixels): all of them leave the window.
+    (Wavefront.from_zernike({}, pupil_mm=4.0), 1.0, 4, 0.01, False),
+])
+def test_ray_psf_in_a_small_window_is_the_full_histogram_cropped(eye, delta, rays, pitch_mrad, stiles_crawford):
+    """ray_psfs at 7 px is the full histogram's central 7 x 7 renormalised, with the
+    window energy the full one times that crop's share (same rays, same seed): rays
+    outside are dropped, whatever their apodisation, however far they land (four
+    rays 50 to 200 px out leave the window empty)."""
+    from vrtorch.psf.rays import ray_extents_px
+
+    full_size = 2 * math.ceil(float(ray_extents_px(eye, [delta], pitch_mrad)[0]) + 1) + 1
+    assert full_size > 40
+    full, e_full = _ray_psfs(eye, [[delta]], full_size, pitch_mrad, rays, stiles_crawford=stiles_crawford)
+    small, e_small = _ray_psfs(eye, [[delta]], 7, pitch_mrad, rays, stiles_crawford=stiles_crawford)
+    c = full_size // 2
+    crop = full[0, 0, c - 3:c + 4, c - 3:c + 4]
+    share = float(crop.sum())
+    assert share < 0.9
+    # Nothing left inside: an empty window (all zero), not a wrapped or NaN one.
+    assert torch.allclose(small[0, 0], crop / share if share > 0 else crop, rtol=1e-12, atol=1e-15)
+    assert float(e_small[0, 0]) == pytest.approx(float(e_full[0, 0] * crop.sum()), rel=1e-12)
+    assert float(e_full[0, 0]) == pytest.approx(1.0, rel=1e-12)
+
+
+def test_two_wavelength_groups_are_each_their_own_defocus_disk():
+    """A flat eye at (1 D, 2 D) for the two groups of one depth: each group's
+    histogram is its own disk (the closed form, p delta / 2 = 2 and 4 mrad radius),
+    to the rays' noise."""
+    from vrtorch.psf.disk import disk_psfs
+
+    flat = Wavefront.from_zernike({}, pupil_mm=4.0)
+    defocus = torch.tensor([[1.0, 2.0], [2.0, 1.0]], dtype=torch.float64)
+    hist, energy = _ray_psfs(flat, defocus, 41, 0.25, 40_000)
+    exact, _ = disk_psfs(flat, defocus, 41, 0.25)
+    err = (hist - exact).abs().sum(dim=(-2, -1))
+    assert float(err.max()) < 0.03, err
+    assert torch.allclose(energy, torch.ones_like(energy), rtol=1e-12)
+
+
+def test_a_float32_ray_stack_past_2_24_histogram_bins_puts_every_ray_in_its_pixel():
+    """600 depths x 2 wavelength groups of 128^2 padded bins is 1.17 x 2^24 bins, past
+    the integers float32 holds exactly (odd indices there would round to their even
+    neighbours: a column off). Each slice is that depth traced alone (a few bins)."""
+    eye = Wavefront.from_zernike({(2, 0): 0.3, (3, 1): 0.05}, pupil_mm=4.0, dtype=torch.float32)
+    defocus = torch.linspace(-1.0, 1.0, 600)[:, None] + torch.tensor([0.0, 0.2])
+    full, _ = _ray_psfs(eye, defocus, 127, 0.05, 256)
+    for d in (0, 300, 599):
+        alone, _ = _ray_psfs(eye, defocus[d:d + 1], 127, 0.05, 256)
+        assert torch.allclose(full[d], alone[0], rtol=1e-6, atol=1e-8), d

@@ -82,3 +82,21 @@ def test_rays_at_px_must_be_a_width():
     for bad in (0, -3, 2.5, 5000):
         with pytest.raises(OpticsError, match="rays_at_px: expected None or a width in 1..2047"):
             psf_stack(coma_eye(), [0.0], 1.0, rays=10_000, rays_at_px=bad)
+
+
+def test_random_sampling_halves_exactly_down_to_the_fewest_rays():
+    """Random rays are not rounded to squares: 100,001 halves (integer division) to
+    50,000, 25,000, 12,500, 6,250; 3,125 would be under MIN_SLICE_RAYS = 4,096. A
+    slice w px wide takes the fewest at least 100,001 (w / 63)^2."""
+    assert MIN_SLICE_RAYS == 4096
+    got = slice_ray_counts(100_001, [63, 44, 31, 22, 15, 3], 63, "random")
+    assert got == [100_001, 50_000, 25_000, 12_500, 6_250, 6_250]
+    assert all(type(n) is int for n in got)
+
+
+def test_the_fewest_rays_are_min_slice_rays_over_all_groups_and_the_density_is_inclusive():
+    """Two groups of 2,048 random rays are MIN_SLICE_RAYS together: allowed (1,024 would
+    not be). A 4 px slice at 8 px wants 16,384 / 4 = 4,096 rays exactly: it gets 4,096."""
+    assert slice_ray_counts(8192, [63, 1], 63, "random", groups=2) == [8192, 2048]
+    assert slice_ray_counts(16_384, [8, 4], 8, "random") == [16_384, 4096]
+    assert slice_ray_counts(16_384, [8, 4], 8, "stratified") == [16_384, 4096]  # 128^2, 64^2
