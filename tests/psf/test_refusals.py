@@ -1,6 +1,7 @@
 """What psf_stack says when it refuses: the whole message a user reads, for each
 cause (the eye's coefficients, the defocus range up, down or both ways, too many
 rays, too many depths, one depth too large), with the numbers worked out by hand."""
+import math
 import re
 
 import pytest
@@ -8,6 +9,7 @@ import pytest
 from vrtorch import Wavefront, psf_stack
 from vrtorch.errors import ArgumentError
 from vrtorch.psf.build import PSFTooWideError, _round3
+from vrtorch.psf.stack import ARCMIN_RAD
 from vrtorch.psf.memory import default_memory_limit, format_bytes
 
 SPHERICAL = Wavefront.from_zernike({(4, 0): 0.1}, pupil_mm=6.0)
@@ -217,3 +219,35 @@ def test_memory_refusal_on_a_gpu_names_its_default():
     assert str(err) == ("psf_stack: expected to need 3 GB of memory, more than the limit of 2.5 GB (the default, "
                         "90% of the GPU; memory_limit_bytes or --memory-gb changes it): proximities: 3 depths x 1 "
                         "wavelength(s) of 101 x 101 px; at most 2 depths fit")
+
+
+def test_wave_margin_is_two_pixels_where_the_diffraction_tail_is_narrower():
+    """8 mm pupil at 555 nm: 10 lambda / p = 0.694 mrad is 1.77 px of 1.3475 arcmin
+    (0.39197 mrad), under the wave margin's 2 px floor. A flat eye spreads
+    4 mm x P mrad = 10.2048 px per D: 0 and 1 D take 2 ceil(0 + 2) + 1 = 5 and
+    2 ceil(10.20 + 2) + 1 = 27 px; 100 D, 2 ceil(1020.48 + 2) + 1 = 2047 px, the
+    widest that fits; 120 D does not, and the message says what does:
+    (1023 - 2) / 10.2048 = 100.05 D, quoted as 100."""
+    from vrtorch.psf.build import slice_windows
+
+    flat = Wavefront.from_zernike({}, pupil_mm=8.0)
+    assert slice_windows(flat, [0.0, 1.0, 100.0], 1.3475, method="wave") == [5, 27, 2047]
+    with pytest.raises(PSFTooWideError, match=r"at this pitch proximities up to 100 D \(objects beyond "
+                       r"0\.01 m\) fit; "):
+        slice_windows(flat, [0.0, 120.0], 1.3475, method="wave")
+
+
+@pytest.mark.parametrize("excess", [1e-9, 1e-7])
+def test_the_quoted_pitch_fits_a_request_just_past_a_round_pitch(excess):
+    """A flat 4 mm eye at P D spreads rays 2 P mrad; at 0.01 arcmin a ray PSF fits
+    up to 2 P mrad = 1022 px. A hair more defocus needs 2049 px there, so the
+    finest pitch that fits is a hair above 0.01 arcmin: the message must quote
+    0.0101 (the next 3-figure pitch up), which fits, not 0.01, which does not."""
+    from vrtorch.psf.build import slice_windows
+
+    flat = Wavefront.from_zernike({}, pupil_mm=4.0)
+    P = 0.01 * 1022 * ARCMIN_RAD * 1e3 / 2 * (1 + excess)
+    with pytest.raises(PSFTooWideError) as info:
+        slice_windows(flat, [P], 0.01)
+    assert info.value.min_pixel_arcmin == 0.0101
+    assert slice_windows(flat, [P], info.value.min_pixel_arcmin) == [2 * math.ceil(1022 / 1.01 + 1) + 1]
