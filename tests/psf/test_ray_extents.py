@@ -3,6 +3,7 @@ for defocus and tilt the ray offsets are linear in the pupil point, so the large
 |offset| along either axis lies on the rim, where it is traced exactly."""
 import math
 
+import pytest
 import torch
 
 from vrtorch import Wavefront
@@ -39,3 +40,38 @@ def test_extent_does_not_depend_on_the_global_random_state():
     torch.manual_seed(12345)
     torch.rand(100)
     assert torch.equal(a, ray_extents_px(eye, d, PITCH_MRAD))
+
+
+def test_extent_of_balanced_spherical_aberration_is_its_interior_maximum():
+    """c_4^0 = 0.5 µm over 6 mm at delta = 12 sqrt5 c / r^2 D, which zeroes the rim's
+    slope: rays leave at sqrt5 c (24 rho^3 - 24 rho) / r mrad, largest at rho = 1/sqrt3,
+    16 sqrt5 c / (sqrt3 r) = 3.443 mrad, inside the pupil. The sampled extent is within
+    0.1% of it (a 64 x 64 stratified grid samples rho every 1/64: 3e-4 of the peak at
+    most), never above, and the same whatever torch's global random state."""
+    c, r = 0.5, 3.0
+    eye = Wavefront.from_zernike({(4, 0): c}, pupil_mm=2 * r)
+    d = torch.tensor([12 * math.sqrt(5) * c / r ** 2], dtype=torch.float64)
+    want = 16 * math.sqrt(5) * c / (math.sqrt(3) * r) / PITCH_MRAD
+    got = []
+    for seed in (0, 1):
+        torch.manual_seed(seed)
+        got.append(ray_extents_px(eye, d, PITCH_MRAD))
+    assert torch.equal(got[0], got[1])
+    assert want * (1 - 1e-3) < float(got[0][0]) <= want * (1 + 1e-12)
+
+
+def test_extent_of_an_oblique_astigmatism_is_traced_every_half_degree_of_the_rim():
+    """W = x^2 / 2 + tan(0.5 deg) x y (µm, mm over a 4 mm pupil): rays leave at
+    (x + t y, t x) mrad, whose column is largest, r sqrt(1 + t^2), at the rim point
+    0.5 deg round. The rim is traced every 0.5 deg, so the extent is exactly that,
+    along whichever axis the Zernike sign conventions turn it to."""
+    r, t = 2.0, math.tan(math.radians(0.5))
+    s3, s6 = math.sqrt(3), math.sqrt(6)
+    eye = Wavefront.from_zernike({(2, 0): r * r / (8 * s3), (2, 2): r * r / (4 * s6), (2, -2): t * r * r / (2 * s6)},
+                                 pupil_mm=2 * r)
+    one, zero = torch.ones(1, dtype=torch.float64), torch.zeros(1, dtype=torch.float64)
+    (a11, a21), (a12, a22) = (torch.cat(eye.gradient(u, v)) for u, v in ((one, zero), (zero, one)))
+    rows = [math.hypot(a11, a12), math.hypot(a21, a22)]  # the slope map is linear: W is quadratic
+    assert max(rows) == pytest.approx(math.hypot(1, t), rel=1e-12) and min(rows) == pytest.approx(t, rel=1e-12)
+    got = ray_extents_px(eye, torch.zeros(1, dtype=torch.float64), PITCH_MRAD)
+    assert float(got[0]) == pytest.approx(r * max(rows) / PITCH_MRAD, rel=1e-12)
