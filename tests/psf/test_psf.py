@@ -282,6 +282,20 @@ def test_defocus_windows_are_the_disk_radius_plus_one_pixel_each_side(depths):
     assert slice_windows(flat, prox.tolist(), 1.0) == (2 * (k % 50) + 5).tolist()
 
 
+def test_proximities_are_taken_in_the_eyes_precision():
+    """0.1 D over a 4 mm pupil is a disk of 0.2 mrad radius: one pixel of 0.2 mrad,
+    whose window is 2 ceil(1 + 1) + 1 = 5 px. Rounded to float32 (0.1000000015 D) it
+    would be a hair over one pixel, and 7 px. The stack keeps the proximities given."""
+    from vrtorch.psf.build import slice_windows
+
+    flat = Wavefront.from_zernike({}, pupil_mm=4.0)
+    pitch_arcmin = 0.2e-3 / ARCMIN_RAD
+    assert slice_windows(flat, [0.1], pitch_arcmin) == [5]
+    st = psf_stack(flat, [0.1, 0.3], pitch_arcmin)
+    assert st.meta["windows"][0] == 5
+    assert torch.equal(st.proximities, torch.tensor([0.1, 0.3], dtype=torch.float64))
+
+
 def test_slice_windows_infers_chromatic_aberration_and_takes_a_size():
     """An eye's LCA widens its RGB windows (a camera's does not); a given size is
     every window, however wide the PSF would be, from 1 to 2047 px."""
