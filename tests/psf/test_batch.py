@@ -121,3 +121,21 @@ def test_ray_psfs_many_defaults_and_sampling():
     assert not torch.allclose(run(eye, sampling="random"), run(eye))
     # Rays in float64 whatever the dtype: a float32 eye splats the same rays (to float32 rounding).
     assert torch.allclose(run(eye.to(dtype=torch.float32)).double(), run(eye), atol=1e-6)
+
+
+def test_ray_psfs_is_ray_psfs_many_for_one_eye_with_every_option():
+    """ray_psfs passes its apodisation, sampling and windows on: it is ray_psfs_many of
+    one eye from the same generator state, bit for bit, and each option changes it."""
+    eye = _eyes()[0]
+    defocus = torch.tensor([[0.5], [1.5]], dtype=torch.float64)
+    kw = dict(stiles_crawford=True, sampling="random", windows=[41, 21])
+
+    def one(**options):
+        return ray_psfs(eye, defocus, 41, 0.29, rays=4000, generator=torch.Generator().manual_seed(3), **options)
+
+    many = ray_psfs_many([eye], [defocus], [41], 0.29, rays=4000, generator=torch.Generator().manual_seed(3),
+                         stiles_crawford=True, sampling="random", windows=[[41, 21]])[0]
+    got = one(**kw)
+    assert torch.equal(got[0], many[0]) and torch.equal(got[1], many[1])
+    for name, default in (("stiles_crawford", False), ("sampling", "stratified"), ("windows", None)):
+        assert not torch.allclose(one(**{**kw, name: default})[0], got[0]), name
