@@ -96,3 +96,19 @@ def test_disk_psfs_windows_and_the_energy_they_hold():
     assert psf[0, 0].tolist() == torch.nn.functional.pad(torch.ones(1, 1, dtype=torch.float64), (5,) * 4).tolist()
     assert torch.allclose(psf[1], disk_tent_psf(torch.tensor([4.0], dtype=torch.float64), 11) / (16 * math.pi))
     assert torch.equal(psf[1], psf[2])
+
+
+def test_psf_stack_closed_form_disk_is_the_disk_at_its_pitch():
+    """A -1 D eye at 0 and 2 D over 4 mm: disks of 2 mrad radius, 6.875 px of
+    1 arcmin (pi / 10800 rad), each depth in its own window: exactly disk_psfs at
+    0.2909 mrad pixels, and the ray histogram's limit there (not at 0.1% off)."""
+    eye = Wavefront.from_refraction(-1.0, pupil_mm=4.0)
+    st = psf_stack(eye, [0.0, 2.0], 1.0)
+    assert st.meta["sampling"] == "closed form: disk (as rays splat it)"
+    pitch_mrad = math.pi / 10800 * 1e3
+    exact, _ = disk_psfs(eye, torch.tensor([[0.0], [2.0]], dtype=torch.float64), st.size, pitch_mrad,
+                         windows=st.meta["windows"])
+    assert torch.allclose(st.psf, exact, rtol=1e-12, atol=1e-15)
+    hist, _ = ray_psfs(eye, torch.tensor([[0.0]], dtype=torch.float64), st.size, pitch_mrad, rays=250_000,
+                       generator=torch.Generator().manual_seed(1))
+    assert float((hist[0, 0] - st.psf[0, 0]).abs().sum()) < 0.01
