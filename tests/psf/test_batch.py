@@ -139,3 +139,13 @@ def test_ray_psfs_is_ray_psfs_many_for_one_eye_with_every_option():
     assert torch.equal(got[0], many[0]) and torch.equal(got[1], many[1])
     for name, default in (("stiles_crawford", False), ("sampling", "stratified"), ("windows", None)):
         assert not torch.allclose(one(**{**kw, name: default})[0], got[0]), name
+
+
+@pytest.mark.parametrize("method", ["rays", "wave"])
+def test_psf_stacks_without_options_is_psf_stack_with_its_defaults(method):
+    """Nothing but the request: the same PSFs and the same record (seed 0 included)."""
+    eye = _eyes()[2]
+    (st,) = psf_stacks([eye], [0.5], 2.0, method=method, rays=4096)
+    one = psf_stack(eye, [0.5], 2.0, method=method, rays=4096)
+    assert st.meta == one.meta and st.meta["seed"] == 0
+    assert torch.equal(st.psf, one.psf)

@@ -221,3 +221,22 @@ def test_estimate_without_rays_or_a_pupil_grid():
 
 def test_format_bytes_switches_unit_at_each_power_of_1000():
     assert [format_bytes(n) for n in (999, 1e3, 1e6, 1e9, 1e12)] == ["999 B", "1 kB", "1 MB", "1 GB", "1 TB"]
+
+
+def test_psf_stack_estimates_the_oversampling_it_is_asked_for():
+    """A wave stack at 16 field samples per pixel needs twice the memory of its Nyquist
+    default (4 here: 12.4 against 6.05 MB): psf_stack refuses it as psf_stacks does,
+    with the same numbers."""
+    from vrtorch.psf import psf_stacks
+
+    eye = Wavefront.from_zernike({(3, 1): 0.05}, pupil_mm=3.0)
+
+    def refusal(f, **kw):
+        with pytest.raises(ArgumentError) as info:
+            f(**kw)
+        return str(info.value)
+
+    kw = dict(method="wave", memory_limit_bytes=1000)
+    alone = refusal(lambda **k: psf_stack(eye, [0.0, 1.0], 1.0, **k), oversample=16, **kw)
+    assert alone == refusal(lambda **k: psf_stacks([eye], [0.0, 1.0], 1.0, **k)[0], oversample=16, **kw)
+    assert alone != refusal(lambda **k: psf_stack(eye, [0.0, 1.0], 1.0, **k), **kw)
