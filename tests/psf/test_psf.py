@@ -296,6 +296,22 @@ def test_proximities_are_taken_in_the_eyes_precision():
     assert torch.equal(st.proximities, torch.tensor([0.1, 0.3], dtype=torch.float64))
 
 
+def test_wavelengths_are_taken_in_the_eyes_precision():
+    """At 500.1 nm (not a float32 number) the eye's LCA adds R(500.1) - R(555) =
+    -0.357 D: 1 D is a disk of 0.643 D x 2 mm radius, one pixel at that pitch, whose
+    window is 5 px, as psf_stack's. At float32's 500.1000061 nm it is a hair wider (7 px)."""
+    import numpy as np
+
+    from vrtorch.optics.chromatic import lca_diopters
+    from vrtorch.psf.build import slice_windows
+
+    flat = Wavefront.from_zernike({}, pupil_mm=4.0)
+    shift = float(lca_diopters(np.array([500.1]))[0] - lca_diopters(555.0))
+    pitch_arcmin = (1.0 + shift) * 2 * 1e-3 / ARCMIN_RAD
+    assert slice_windows(flat, [1.0], pitch_arcmin, wavelengths_nm=[500.1]) == [5]
+    assert psf_stack(flat, [1.0], pitch_arcmin, wavelengths_nm=[500.1]).meta["windows"] == [5]
+
+
 def test_slice_windows_infers_chromatic_aberration_and_takes_a_size():
     """An eye's LCA widens its RGB windows (a camera's does not); a given size is
     every window, however wide the PSF would be, from 1 to 2047 px."""
@@ -409,3 +425,16 @@ def test_a_float32_ray_stack_past_2_24_histogram_bins_puts_every_ray_in_its_pixe
     for d in (0, 300, 599):
         alone, _ = _ray_psfs(eye, defocus[d:d + 1], 127, 0.05, 256)
         assert torch.allclose(full[d], alone[0], rtol=1e-6, atol=1e-8), d
+
+
+def test_random_sampling_stack_is_the_random_ray_histogram():
+    """sampling="random": psf_stack draws 4,000 plain uniform rays (not a 63 x 63 grid)
+    from its seed, the histogram ray_psfs makes of them."""
+    from vrtorch.psf.rays import ray_psfs
+
+    eye = Wavefront.from_zernike({(2, 0): 0.3, (3, 1): 0.1}, pupil_mm=4.0)
+    st = psf_stack(eye, [1.0], 1.0, rays=4000, sampling="random", seed=5)
+    assert st.meta["rays"] == 4000 and st.meta["sampling"] == "random"
+    hist, _ = ray_psfs(eye, torch.tensor([[1.0]], dtype=torch.float64), st.size, ARCMIN_RAD * 1e3, rays=4000,
+                       generator=torch.Generator().manual_seed(5), sampling="random", windows=st.meta["windows"])
+    assert torch.allclose(st.psf[0, 0], hist[0, 0], rtol=1e-12, atol=1e-15)
