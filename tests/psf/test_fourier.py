@@ -217,3 +217,17 @@ def test_wave_stack_records_its_sampling():
     grid = wave_sampling(PUPIL_MM, WAVELENGTH_NM, ARCMIN_RAD, 41, 0.0)
     assert (st.meta["oversample"], st.meta["pixel_margin"], st.meta["pupil_samples"], st.meta["pixel_error"]) == (
         grid.oversample, grid.margin, grid.pupil_samples, grid.pixel_error)
+
+
+def test_wave_psfs_of_a_float32_eye_take_float64_defocus():
+    """The defocus is taken in the eye's precision, whatever its own: a float32 eye
+    at float64 diopters gives the float32 PSFs of float32 diopters."""
+    from vrtorch.psf.fourier import wave_psfs
+
+    eye = Wavefront.from_zernike({(3, 1): 0.1}, pupil_mm=PUPIL_MM, dtype=torch.float32)
+    pitch = 1.0 * ARCMIN_RAD
+    grid = wave_sampling(PUPIL_MM, WAVELENGTH_NM, pitch, 15, 0.01)
+    lam = torch.full((2,), WAVELENGTH_NM, dtype=torch.float64)
+    wide, wide_energy = wave_psfs(eye, torch.tensor([0.0, 0.5], dtype=torch.float64), lam, 15, pitch, grid)
+    narrow, narrow_energy = wave_psfs(eye, torch.tensor([0.0, 0.5], dtype=torch.float32), lam, 15, pitch, grid)
+    assert wide.dtype == torch.float32 and torch.equal(wide, narrow) and torch.equal(wide_energy, narrow_energy)
