@@ -438,3 +438,13 @@ def test_random_sampling_stack_is_the_random_ray_histogram():
     hist, _ = ray_psfs(eye, torch.tensor([[1.0]], dtype=torch.float64), st.size, ARCMIN_RAD * 1e3, rays=4000,
                        generator=torch.Generator().manual_seed(5), sampling="random", windows=st.meta["windows"])
     assert torch.allclose(st.psf[0, 0], hist[0, 0], rtol=1e-12, atol=1e-15)
+
+
+def test_a_channel_sums_to_one_when_some_wavelengths_miss_its_window():
+    """16 rays for 16 wavelengths (one each) in a 3 px window at 2 D: most of the
+    wavelengths' rays land outside it (1.7% of the weight is inside), yet each
+    channel, weighted over the wavelengths that are there, sums to 1."""
+    eye = Wavefront.from_zernike({(2, 0): 0.5, (3, 1): 0.2}, pupil_mm=6.0)
+    st = psf_stack(eye, [0.0, 2.0], 1.0, rays=16, channels="rgb", size=3)
+    assert st.meta["window_energy"][1] < 0.05
+    assert torch.allclose(st.psf.sum(dim=(-2, -1)), torch.ones(2, 3, dtype=torch.float64), rtol=1e-12)
