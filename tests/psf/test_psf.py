@@ -282,6 +282,36 @@ def test_defocus_windows_are_the_disk_radius_plus_one_pixel_each_side(depths):
     assert slice_windows(flat, prox.tolist(), 1.0) == (2 * (k % 50) + 5).tolist()
 
 
+def test_proximities_are_taken_in_the_eyes_precision():
+    """0.1 D over a 4 mm pupil is a disk of 0.2 mrad radius: one pixel of 0.2 mrad,
+    whose window is 2 ceil(1 + 1) + 1 = 5 px. Rounded to float32 (0.1000000015 D) it
+    would be a hair over one pixel, and 7 px. The stack keeps the proximities given."""
+    from vrtorch.psf.build import slice_windows
+
+    flat = Wavefront.from_zernike({}, pupil_mm=4.0)
+    pitch_arcmin = 0.2e-3 / ARCMIN_RAD
+    assert slice_windows(flat, [0.1], pitch_arcmin) == [5]
+    st = psf_stack(flat, [0.1, 0.3], pitch_arcmin)
+    assert st.meta["windows"][0] == 5
+    assert torch.equal(st.proximities, torch.tensor([0.1, 0.3], dtype=torch.float64))
+
+
+def test_wavelengths_are_taken_in_the_eyes_precision():
+    """At 500.1 nm (not a float32 number) the eye's LCA adds R(500.1) - R(555) =
+    -0.357 D: 1 D is a disk of 0.643 D x 2 mm radius, one pixel at that pitch, whose
+    window is 5 px, as psf_stack's. At float32's 500.1000061 nm it is a hair wider (7 px)."""
+    import numpy as np
+
+    from vrtorch.optics.chromatic import lca_diopters
+    from vrtorch.psf.build import slice_windows
+
+    flat = Wavefront.from_zernike({}, pupil_mm=4.0)
+    shift = float(lca_diopters(np.array([500.1]))[0] - lca_diopters(555.0))
+    pitch_arcmin = (1.0 + shift) * 2 * 1e-3 / ARCMIN_RAD
+    assert slice_windows(flat, [1.0], pitch_arcmin, wavelengths_nm=[500.1]) == [5]
+    assert psf_stack(flat, [1.0], pitch_arcmin, wavelengths_nm=[500.1]).meta["windows"] == [5]
+
+
 def test_slice_windows_infers_chromatic_aberration_and_takes_a_size():
     """An eye's LCA widens its RGB windows (a camera's does not); a given size is
     every window, however wide the PSF would be, from 1 to 2047 px."""
@@ -331,3 +361,90 @@ def test_eyes_beyond_the_monomial_order_trace_the_same_defocus_disk():
     x = torch.arange(st.size, dtype=torch.float64) - h
     var_x, var_y = float((p.sum(0) * x**2).sum()), float((p.sum(1) * x**2).sum())
     assert var_x == pytest.approx(var_y, rel=0.02)
+
+
+def _ray_psfs(eye, defocus, size, pitch_mrad, rays, **kw):
+    from vrtorch.psf.rays import ray_psfs
+
+    return ray_psfs(eye, torch.as_tensor(defocus, dtype=eye.dtype), size, pitch_mrad, rays=rays,
+                    generator=torch.Generator().manual_seed(3), **kw)
+
+
+@pytest.mark.parametrize("eye, delta, rays, pitch_mrad, stiles_crawford", [
+    # Stiles-Crawford weights times the mask of the rays that leave the window.
+    (Wavefront.from_zernike({(2, 0): 0.3, (3, 1): 0.2}, pupil_mm=4.0), 1.0, 4096, 0.1, True),
+    # A -1 D eye's rays leave at +(x, y) mrad and delta adds -delta (x, y): at -1 D they
+    # reach 2 r = 4 mrad (40 px) from the centre; they would meet there at +1 D.
+    (Wavefront.from_refraction(-1.0, pupil_mm=4.0), -1.0, 4096, 0.1, False),
+    # Four rays 50 to 200 px out (0.01 mrad pixels): all of them leave the window.
+    (Wavefront.from_zernike({}, pupil_mm=4.0), 1.0, 4, 0.01, False),
+])
+def test_ray_psf_in_a_small_window_is_the_full_histogram_cropped(eye, delta, rays, pitch_mrad, stiles_crawford):
+    """ray_psfs at 7 px is the full histogram's central 7 x 7 renormalised, with the
+    window energy the full one times that crop's share (same rays, same seed): rays
+    outside are dropped, whatever their apodisation, however far they land (four
+    rays 50 to 200 px out leave the window empty)."""
+    from vrtorch.psf.rays import ray_extents_px
+
+    full_size = 2 * math.ceil(float(ray_extents_px(eye, [delta], pitch_mrad)[0]) + 1) + 1
+    assert full_size > 40
+    full, e_full = _ray_psfs(eye, [[delta]], full_size, pitch_mrad, rays, stiles_crawford=stiles_crawford)
+    small, e_small = _ray_psfs(eye, [[delta]], 7, pitch_mrad, rays, stiles_crawford=stiles_crawford)
+    c = full_size // 2
+    crop = full[0, 0, c - 3:c + 4, c - 3:c + 4]
+    share = float(crop.sum())
+    assert share < 0.9
+    # Nothing left inside: an empty window (all zero), not a wrapped or NaN one.
+    assert torch.allclose(small[0, 0], crop / share if share > 0 else crop, rtol=1e-12, atol=1e-15)
+    assert float(e_small[0, 0]) == pytest.approx(float(e_full[0, 0] * crop.sum()), rel=1e-12)
+    assert float(e_full[0, 0]) == pytest.approx(1.0, rel=1e-12)
+
+
+def test_two_wavelength_groups_are_each_their_own_defocus_disk():
+    """A flat eye at (1 D, 2 D) for the two groups of one depth: each group's
+    histogram is its own disk (the closed form, p delta / 2 = 2 and 4 mrad radius),
+    to the rays' noise."""
+    from vrtorch.psf.disk import disk_psfs
+
+    flat = Wavefront.from_zernike({}, pupil_mm=4.0)
+    defocus = torch.tensor([[1.0, 2.0], [2.0, 1.0]], dtype=torch.float64)
+    hist, energy = _ray_psfs(flat, defocus, 41, 0.25, 40_000)
+    exact, _ = disk_psfs(flat, defocus, 41, 0.25)
+    err = (hist - exact).abs().sum(dim=(-2, -1))
+    assert float(err.max()) < 0.03, err
+    assert torch.allclose(energy, torch.ones_like(energy), rtol=1e-12)
+
+
+def test_a_float32_ray_stack_past_2_24_histogram_bins_puts_every_ray_in_its_pixel():
+    """600 depths x 2 wavelength groups of 128^2 padded bins is 1.17 x 2^24 bins, past
+    the integers float32 holds exactly (odd indices there would round to their even
+    neighbours: a column off). Each slice is that depth traced alone (a few bins)."""
+    eye = Wavefront.from_zernike({(2, 0): 0.3, (3, 1): 0.05}, pupil_mm=4.0, dtype=torch.float32)
+    defocus = torch.linspace(-1.0, 1.0, 600)[:, None] + torch.tensor([0.0, 0.2])
+    full, _ = _ray_psfs(eye, defocus, 127, 0.05, 256)
+    for d in (0, 300, 599):
+        alone, _ = _ray_psfs(eye, defocus[d:d + 1], 127, 0.05, 256)
+        assert torch.allclose(full[d], alone[0], rtol=1e-6, atol=1e-8), d
+
+
+def test_random_sampling_stack_is_the_random_ray_histogram():
+    """sampling="random": psf_stack draws 4,000 plain uniform rays (not a 63 x 63 grid)
+    from its seed, the histogram ray_psfs makes of them."""
+    from vrtorch.psf.rays import ray_psfs
+
+    eye = Wavefront.from_zernike({(2, 0): 0.3, (3, 1): 0.1}, pupil_mm=4.0)
+    st = psf_stack(eye, [1.0], 1.0, rays=4000, sampling="random", seed=5)
+    assert st.meta["rays"] == 4000 and st.meta["sampling"] == "random"
+    hist, _ = ray_psfs(eye, torch.tensor([[1.0]], dtype=torch.float64), st.size, ARCMIN_RAD * 1e3, rays=4000,
+                       generator=torch.Generator().manual_seed(5), sampling="random", windows=st.meta["windows"])
+    assert torch.allclose(st.psf[0, 0], hist[0, 0], rtol=1e-12, atol=1e-15)
+
+
+def test_a_channel_sums_to_one_when_some_wavelengths_miss_its_window():
+    """16 rays for 16 wavelengths (one each) in a 3 px window at 2 D: most of the
+    wavelengths' rays land outside it (1.7% of the weight is inside), yet each
+    channel, weighted over the wavelengths that are there, sums to 1."""
+    eye = Wavefront.from_zernike({(2, 0): 0.5, (3, 1): 0.2}, pupil_mm=6.0)
+    st = psf_stack(eye, [0.0, 2.0], 1.0, rays=16, channels="rgb", size=3)
+    assert st.meta["window_energy"][1] < 0.05
+    assert torch.allclose(st.psf.sum(dim=(-2, -1)), torch.ones(2, 3, dtype=torch.float64), rtol=1e-12)
