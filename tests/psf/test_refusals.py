@@ -7,7 +7,7 @@ import re
 import pytest
 
 from vrtorch import Wavefront, psf_stack
-from vrtorch.errors import ArgumentError
+from vrtorch.errors import ArgumentError, OpticsError
 from vrtorch.psf.build import PSFTooWideError, _round3
 from vrtorch.psf.stack import ARCMIN_RAD
 from vrtorch.psf.memory import default_memory_limit, format_bytes
@@ -251,3 +251,14 @@ def test_the_quoted_pitch_fits_a_request_just_past_a_round_pitch(excess):
         slice_windows(flat, [P], 0.01)
     assert info.value.min_pixel_arcmin == 0.0101
     assert slice_windows(flat, [P], info.value.min_pixel_arcmin) == [2 * math.ceil(1022 / 1.01 + 1) + 1]
+
+
+def test_a_window_no_ray_reaches_is_refused_not_nan():
+    """16 rays of a 2 D, 6 mm defocus disk (about 80 px across at 1 arcmin) into a
+    1 px window: no ray lands there, so there is nothing to normalise."""
+    eye = Wavefront.from_zernike({(2, 0): 0.5, (3, 1): 0.2}, pupil_mm=6.0)
+    with pytest.raises(OpticsError) as info:
+        psf_stack(eye, [2.0], 1.0, rays=16, size=1)
+    assert str(info.value) == ("the PSF at 2 D has no light in its 1 px window (16 rays): "
+                               "use more rays or a larger size")
+    assert float(psf_stack(eye, [2.0], 1.0, rays=4096, size=1).psf.sum()) == 1.0  # rays that land: normalised

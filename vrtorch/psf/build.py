@@ -459,7 +459,12 @@ def _finish(job: _Job, spectral: torch.Tensor, energy: torch.Tensor) -> PSFStack
     for d in range(D):  # per depth, over its own window (see `own` above)
         r = own[d] // 2
         p = torch.einsum("cl,lhw->chw", weights, spectral[d, :, c - r:c + r + 1, c - r:c + r + 1])
-        psf[d, :, c - r:c + r + 1, c - r:c + r + 1] = p / p.sum(dim=(-2, -1), keepdim=True)
+        total = p.sum(dim=(-2, -1), keepdim=True)
+        if not bool((total > 0).all()):
+            # A window far smaller than the PSF that no ray reached: nothing to normalise.
+            raise OpticsError(f"the PSF at {float(job.prox[d]):.4g} D has no light in its {own[d]} px window "
+                              f"({meta.get('rays')} rays): use more rays or a larger size")
+        psf[d, :, c - r:c + r + 1, c - r:c + r + 1] = p / total
     names = ("Y",) if job.channels == "mono" else ("R", "G", "B")
     return PSFStack(psf, job.prox, job.pixel_arcmin, job.accommodation, names, meta)
 
