@@ -105,6 +105,9 @@ def test_psf_stack_refuses_over_the_limit_before_allocating(method, kwargs, matc
 def test_format_bytes():
     assert [format_bytes(n) for n in (512, 2e3, 3.456e6, 1.2e9, 5e12)] == [
         "512 B", "2 kB", "3.46 MB", "1.2 GB", "5 TB"]
+    # Three figures that round up to the next unit are written in it.
+    assert [format_bytes(n) for n in (999, 999_499, 999_500, 999_999, 999_999_999)] == [
+        "999 B", "999 kB", "1 MB", "1 MB", "1 GB"]
 
 
 # Each phase of the estimate in turn the largest, its bytes worked out by hand from the

@@ -124,6 +124,7 @@ def default_memory_limit(device=None) -> int:
 def format_bytes(n: float) -> str:
     """``1.2 GB``, ``340 MB``: decimal units, three significant figures."""
     for unit, size in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
-        if n >= size:
+        # Compared after rounding to three figures, so 999,999 B is "1 MB", not "1e+03 kB".
+        if float(f"{n:.3g}") >= size:
             return f"{n / size:.3g} {unit}"
     return f"{int(n)} B"
