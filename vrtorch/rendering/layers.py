@@ -214,20 +214,26 @@ def occlusion_fill(colour: Tensor, weight: Tensor, hidden: Tensor, radius: int,
         return premult, weight
     if visible is None:
         visible = 1 - hidden
+    # Nothing farther is visible (the farthest layer): its share is 1 everywhere.
+    alone = not bool((visible > weight).any())
     # Where even the widest average saw none of the layer, its mean colour and share stand in.
     fill = (premult.sum((-2, -1), keepdim=True) / weight.sum()).expand_as(colour)
     share = weight.sum() / visible.sum().clamp_min(weight.sum())
     scales = [FILL_SCALES_PX[0]]
     while scales[-1] < radius:
         scales.append(FILL_SCALES_PX[1] * scales[-1])
-    data = torch.cat([premult, weight[None], visible[None]])
+    data = torch.cat([premult, weight[None]] + ([] if alone else [visible[None]]))
+    k = data.shape[0] - premult.shape[0]  # weight (and visible) after the colour channels
     for scale in reversed(scales):  # coarse to fine: finer averages take over where they see enough
         avg = _smooth(data, scale)
-        w_avg, v_avg = avg[-2:-1], avg[-1]
+        w_avg = avg[-k:][:1]
         trust = (w_avg / FILL_SUPPORT).clamp(0, 1)
-        fill = trust * (avg[:-2] / w_avg.clamp_min(1e-6)) + (1 - trust) * fill
-        trust_v = (v_avg / FILL_SUPPORT).clamp(0, 1)
-        share = trust_v * (w_avg[0] / v_avg.clamp_min(1e-6)).clamp(0, 1) + (1 - trust_v) * share
+        fill = trust * (avg[:-k] / w_avg.clamp_min(1e-6)) + (1 - trust) * fill
+        if not alone:
+            v_avg = avg[-1]
+            trust_v = (v_avg / FILL_SUPPORT).clamp(0, 1)
+            share = trust_v * (w_avg[0] / v_avg.clamp_min(1e-6)).clamp(0, 1) + (1 - trust_v) * share
     fill = torch.where(own, colour, fill)
-    band = band * torch.where(own, 1.0, share)
+    if not alone:
+        band = band * torch.where(own, 1.0, share)
     return premult + band * fill, weight + band
