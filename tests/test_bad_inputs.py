@@ -285,13 +285,22 @@ def test_ctrl_c_exits_130_with_one_line(monkeypatch, capsys):
 
 def test_a_real_sigint_mid_computation_exits_130_with_one_line(tmp_path):
     out = tmp_path / "out"
+    # The signal is sent from inside the ray splat, so it lands mid-computation on
+    # any machine (a timer raced the computation, and PSF slices cached by earlier
+    # tests made it finish first); the process gets a cache of its own.
     code = textwrap.dedent(f"""
-        import os, signal, sys, threading
+        import os, signal, sys
+        import vrtorch.psf.rays as rays
         from vrtorch.cli import main
-        threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGINT)).start()
+        splat = rays._splat
+        def interrupted_splat(*args, **kwargs):
+            os.kill(os.getpid(), signal.SIGINT)
+            return splat(*args, **kwargs)
+        rays._splat = interrupted_splat
         sys.exit(main(["psf", "--rays", "4000000", "--proximity", "0:4:0.05", "-o", {str(out)!r}]))
         """)
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    env = {**os.environ, "VRTORCH_CACHE_DIR": str(tmp_path / "cache")}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env)
     assert r.returncode == 128 + signal.SIGINT and r.stderr == "vrtorch: interrupted\n", r.stderr
     assert nothing_written(out)
 
