@@ -287,9 +287,12 @@ def test_a_real_sigint_mid_computation_exits_130_with_one_line(tmp_path):
     out = tmp_path / "out"
     # The signal is sent from inside the ray splat, so it lands mid-computation on
     # any machine (a timer raced the computation, and PSF slices cached by earlier
-    # tests made it finish first); the process gets a cache of its own.
+    # tests made it finish first); the process gets a cache of its own, and Python's
+    # own SIGINT handler, as in a terminal (a test run started in the background,
+    # nohup or '&', ignores SIGINT, and children inherit that).
     code = textwrap.dedent(f"""
         import os, signal, sys
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         import vrtorch.psf.rays as rays
         from vrtorch.cli import main
         splat = rays._splat
