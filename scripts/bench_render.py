@@ -69,7 +69,7 @@ from vrtorch.psf.stack import ARCMIN_RAD  # noqa: E402
 from vrtorch.psf import PSFCache  # noqa: E402
 from vrtorch.rendering.layers import layer_census, layer_coordinate, layer_weight, occlusion_fill  # noqa: E402
 from vrtorch.rendering.inputs import pixel_arcmin_for, proximity_map  # noqa: E402
-from vrtorch.scenes.room import room_planes  # noqa: E402
+from vrtorch.scenes import room_planes  # noqa: E402
 from vrtorch.rendering.settings import QUALITY  # noqa: E402
 from vrtorch.rendering.reference import render_reference  # noqa: E402
 from vrtorch.scenes import get_scene  # noqa: E402

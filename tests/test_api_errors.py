@@ -99,8 +99,8 @@ BAD = {
     "load_scene": [lambda: vrtorch.load_scene("builtin:kitchen"), lambda: vrtorch.load_scene("builtin:room", width=10),
                    lambda: vrtorch.load_scene("/nonexistent/image.png", depth="/nonexistent/d.exr", fov_deg=40)],
     "layered_scene": [lambda: vrtorch.layered_scene("nowhere"), lambda: vrtorch.layered_scene("window", width=-4)],
-    "room_planes": [lambda: vrtorch.room_planes(-4, 64), lambda: vrtorch.room_planes(64, 48, fov_deg=200.0),
-                    lambda: vrtorch.room_planes(64, 48, margin_px=-1)],
+    "room_planes": [lambda: vrtorch.room_planes(-4, 64), lambda: vrtorch.room_planes(64, 64, fov_deg=200.0),
+                    lambda: vrtorch.room_planes(64, 64, margin_px=-1)],
     "render_planes_reference": [lambda: vrtorch.render_planes_reference([], EYE, fov_deg=10.0, width=16, height=16),
                                 lambda: vrtorch.render_planes_reference(
                                     vrtorch.layered_scene("window", width=64).planes, EYE, fov_deg=-1.0,

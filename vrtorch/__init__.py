@@ -37,7 +37,7 @@ from vrtorch.rendering.planes import PlanesReference, render_planes_reference
 from vrtorch.rendering.reference import render_reference
 from vrtorch.rendering.warp import WarpPlan, WarpReport, render_warp
 from vrtorch.scenes.layered import LayeredScene, Plane, layered_scene
-from vrtorch.scenes.room import room_planes
+from vrtorch.scenes import room_planes
 
 
 __all__ = [

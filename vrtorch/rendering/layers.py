@@ -223,14 +223,14 @@ def occlusion_fill(colour: Tensor, weight: Tensor, hidden: Tensor, radius: int,
     while scales[-1] < radius:
         scales.append(FILL_SCALES_PX[1] * scales[-1])
     data = torch.cat([premult, weight[None]] + ([] if alone else [visible[None]]))
-    k = data.shape[0] - premult.shape[0]  # weight (and visible) after the colour channels
+    C = colour.shape[0]  # channels of data: colour, then weight, then visible
     for scale in reversed(scales):  # coarse to fine: finer averages take over where they see enough
         avg = _smooth(data, scale)
-        w_avg = avg[-k:][:1]
+        w_avg = avg[C:C + 1]
         trust = (w_avg / FILL_SUPPORT).clamp(0, 1)
-        fill = trust * (avg[:-k] / w_avg.clamp_min(1e-6)) + (1 - trust) * fill
+        fill = trust * (avg[:C] / w_avg.clamp_min(1e-6)) + (1 - trust) * fill
         if not alone:
-            v_avg = avg[-1]
+            v_avg = avg[C + 1]
             trust_v = (v_avg / FILL_SUPPORT).clamp(0, 1)
             share = trust_v * (w_avg[0] / v_avg.clamp_min(1e-6)).clamp(0, 1) + (1 - trust_v) * share
     fill = torch.where(own, colour, fill)

@@ -20,7 +20,7 @@ from vrtorch.scenes.canvas import ChartRow, Scene, SceneObject
 from vrtorch.scenes.chart import MIN_LETTER_PX, TUMBLING_E_FOV_DEG, tumbling_e_scene
 from vrtorch.scenes.dof import FOV_DEG as DOF_FOV_DEG
 from vrtorch.scenes.dof import dof_scene
-from vrtorch.scenes.layered import LAYERED_SCENES, LayeredScene, Plane, layered_scene
+from vrtorch.scenes.layered import LAYERED_SCENES, LayeredScene, Plane, layered_scene, with_margin
 from vrtorch.scenes.glyphs import (
     SLOAN_LETTERS,
     TUMBLING_E_ORIENTATIONS,
@@ -30,7 +30,7 @@ from vrtorch.scenes.glyphs import (
     tumbling_e,
 )
 from vrtorch.scenes.room import FOV_DEG as ROOM_FOV_DEG
-from vrtorch.scenes.room import room_planes, room_scene
+from vrtorch.scenes.room import room_layers, room_scene
 
 __all__ = [
     "Scene",
@@ -135,6 +135,27 @@ def get_scene(name: str, *, width: int | None = None, height: int | None = None,
     elif width is None:
         height = _check_size("height", height)
         width = max(MIN_SIZE_PX, round(height * w0 / h0))
-    fov = fov0 if fov_deg is None else check_range("scene fov_deg", fov_deg, 0.0, MAX_FOV_DEG, "degrees",
-                                                   error=ArgumentError, low_open=True)
+    fov = fov0 if fov_deg is None else _check_fov(fov_deg)
     return builder(_check_size("width", width), _check_size("height", height), fov)
+
+
+def _check_fov(fov_deg) -> float:
+    return check_range("scene fov_deg", fov_deg, 0.0, MAX_FOV_DEG, "degrees", error=ArgumentError,
+                       low_open=True)
+
+
+def room_planes(width: int, height: int, fov_deg: float = ROOM_FOV_DEG, *,
+                margin_px: int = 0) -> tuple[Plane, ...]:
+    """The room as its planes, one per distance, far first, each with what
+    nearer objects hide of it (the wall behind the sideboard, the table under
+    the page and the phone, the landscape behind the wall): a scene with the
+    room's pinhole view whose truth (``render_planes_reference``) is known at
+    depth edges too, not only where the view shows everything.
+
+    Args:
+        width, height: frame size, pixels, each in [``MIN_SIZE_PX``, ``MAX_SIZE_PX``].
+        fov_deg: horizontal field of view, degrees, in (0, ``MAX_FOV_DEG``].
+        margin_px: texture margin beyond the frame, by reflection (``with_margin``).
+    """
+    return with_margin(room_layers(_check_size("width", width), _check_size("height", height),
+                                   _check_fov(fov_deg)), margin_px)

@@ -188,6 +188,7 @@ def with_margin(planes, margin_px: int) -> tuple[Plane, ...]:
         raise ArgumentError(f"margin_px: expected an integer in [0, 4096] pixels, got {margin_px!r}")
     if not margin_px:
         return tuple(planes)
+
     def grow(t: Tensor) -> Tensor:  # (C, h, w)
         mode = "reflect" if margin_px < min(t.shape[-2:]) else "replicate"
         return F.pad(t[None], (margin_px,) * 4, mode=mode)[0]

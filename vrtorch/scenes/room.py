@@ -14,12 +14,11 @@ import math
 
 import numpy as np
 
-from vrtorch.errors import ArgumentError, check_integer, check_range
 from vrtorch.scenes.canvas import Canvas, Rect, Scene
 from vrtorch.scenes.chart import describe_rows, draw_chart
-from vrtorch.scenes.layered import Plane, with_margin
+from vrtorch.scenes.layered import Plane
 
-__all__ = ["room_scene", "room_planes", "FOV_DEG", "PAGE_LINES", "PHONE_LINES"]
+__all__ = ["room_scene", "room_layers", "FOV_DEG", "PAGE_LINES", "PHONE_LINES"]
 
 FOV_DEG = 60.0  # default horizontal field, degrees
 Z_WALL, Z_SIDEBOARD, Z_TABLE, Z_PAGE, Z_PHONE = 6.0, 3.0, 1.2, 0.4, 0.3
@@ -257,19 +256,13 @@ def room_scene(width: int, height: int, fov_deg: float = FOV_DEG) -> Scene:
     return cv.to_scene("room", desc, rows)
 
 
-def room_planes(width: int, height: int, fov_deg: float = FOV_DEG, *, margin_px: int = 0) -> tuple[Plane, ...]:
-    """The room as its planes, one per distance, far first, each with what
-    nearer objects hide of it (the wall behind the sideboard, the table under
-    the page and the phone, the landscape behind the wall): a scene with the
-    room's pinhole view whose truth (``render_planes_reference``) is known at
-    depth edges too, not only where the view shows everything. Textures are
-    extended ``margin_px`` beyond the frame by reflection (``with_margin``)."""
-    width = check_integer("room_planes width", width, 16, 8192)
-    height = check_integer("room_planes height", height, 16, 8192)
-    check_range("room_planes fov_deg", fov_deg, 0.0, 179.0, "degrees", ArgumentError, low_open=True)
+def room_layers(width: int, height: int, fov_deg: float = FOV_DEG) -> tuple[Plane, ...]:
+    """The room as its planes, one per distance, far first, frame-sized, each
+    with what nearer objects hide of it (``vrtorch.scenes.room_planes`` checks
+    the arguments and adds texture margins)."""
     cv = Canvas(width, height, fov_deg, layered=True)
     _paint(cv)
-    return with_margin(cv.planes(), margin_px)
+    return cv.planes()
 
 
 def _paint(cv: Canvas) -> tuple[str, tuple]:
