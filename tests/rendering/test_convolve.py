@@ -23,18 +23,39 @@ def smooth_numbers(limit):
     return sorted(out)
 
 
-def test_fast_size_is_the_smallest_7_smooth_size_at_least_n():
-    smooth = smooth_numbers(1000)
+def test_fast_size_is_the_smallest_7_smooth_multiple_of_4_at_least_n():
+    fast = [m for m in smooth_numbers(1000) if m % 4 == 0]
     for n in range(0, 900):
-        assert fast_size(n) == next(m for m in smooth if m >= max(1, n)), n
-    assert fast_size(11) == 12 and fast_size(13) == 14 and fast_size(97) == 98
+        assert fast_size(n) == next(m for m in fast if m >= max(1, n)), n
+    # 525 = 3 x 5^2 x 7 and 98 = 2 x 7^2 are 7-smooth, but odd or twice odd.
+    assert fast_size(97) == 100 and fast_size(524) == 540 and fast_size(513) == 540
+    assert fast_size(512) == 512 and fast_size(11) == 12 and fast_size(13) == 16 and fast_size(0) == 4
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_an_fft_job_is_bitwise_the_same_alone_and_batched_with_others(dtype):
+    """What lets a render be bitwise the same alone and batched: MKL's batched
+    FFTs vectorise across the batch (and products by position), so each channel
+    is convolved alone. Checked for every size fast_size gives up to 1,100 as
+    the last (real) dimension, and first dimensions up to 300: with one batched
+    FFT per chunk, 42 of these 115 shapes differed (2 threads). A one-thread
+    DataLoader worker gives the same bits: tests/data/test_dataset.py."""
+    g = torch.Generator().manual_seed(0)
+    sizes = sorted({fast_size(n) for n in range(1, 1101)})
+    kernel = asymmetric_kernel(9).to(dtype)  # radius 4: a crop of n - 4 takes an FFT of n
+    for h, w in [(12, n - 4) for n in sizes if n > 4] + [(n - 4, 12) for n in sizes if 4 < n <= 300]:
+        data = torch.rand(5, h, w, generator=g, dtype=dtype)
+        (alone,) = convolve_jobs([ConvJob(data[:1], kernel, 0)])
+        together = convolve_jobs([ConvJob(data[1:3], kernel, 0), ConvJob(data[:1], kernel, 0),
+                                  ConvJob(data[3:], kernel, 0)])
+        assert together[1].path == "fft" and torch.equal(together[1].out, alone.out), (h, w)
 
 
 def test_fft_shape_leaves_room_for_the_spread_of_the_kernel():
     assert fft_shape(40, 50, 7) == (fast_size(47), fast_size(57)) == (48, 60)
     # On a grid 4 times coarser: ceil(h / 4) + ceil(r / 4) + 1 (the shrunk kernel's radius).
-    assert fft_shape(41, 50, 9, 4) == (fast_size(11 + 4), fast_size(13 + 4)) == (15, 18)
-    assert fft_shape(41, 50, 9, 1) == (50, 60)
+    assert fft_shape(41, 50, 9, 4) == (fast_size(11 + 4), fast_size(13 + 4)) == (16, 20)
+    assert fft_shape(41, 50, 9, 1) == (56, 60)
 
 
 @pytest.mark.parametrize("radius,lowres,factor", [(10, None, 1), (95, 48, 1), (96, 48, 2),
@@ -48,6 +69,10 @@ def test_conv_path_copies_deltas_goes_direct_up_to_7px_then_fft():
     assert conv_path(31, True, None) == "copy"
     assert conv_path(7, False, 48) == "direct"
     assert conv_path(9, False, 48) == "fft"
+    # float64 has no fast direct kernels: only 3x3 goes direct there.
+    assert conv_path(3, False, 48, torch.float64) == "direct"
+    assert conv_path(5, False, 48, torch.float64) == "fft"
+    assert conv_path(7, False, 48, torch.float32) == "direct"
     assert conv_path(2 * 96 + 1, False, 48) == "fft/2"
     assert conv_path(2 * 192 + 1, False, 48) == "fft/4"
     assert conv_path(2 * 192 + 1, False, None) == "fft"
@@ -100,16 +125,19 @@ def asymmetric_kernel(k, ch=1):
     return kernel / kernel.sum((-2, -1), keepdim=True)
 
 
-@pytest.mark.parametrize("k", [5, 15])  # direct and FFT
-def test_every_path_is_the_true_convolution_over_the_window(k):
+@pytest.mark.parametrize("k,dtype,path", [(3, torch.float64, "direct"), (5, torch.float64, "fft"),
+                                          (15, torch.float64, "fft"), (5, torch.float32, "direct"),
+                                          (7, torch.float32, "direct"), (9, torch.float32, "fft")])
+def test_every_path_is_the_true_convolution_over_the_window(k, dtype, path):
     g = torch.Generator().manual_seed(1)
     data = torch.rand(2, 20, 26, generator=g, dtype=torch.float64)
     kernel = asymmetric_kernel(k)
-    (job,) = convolve_jobs([ConvJob(data, kernel, kernel_id="a")])
-    assert job.path == ("direct" if k <= 7 else "fft")
+    (job,) = convolve_jobs([ConvJob(data.to(dtype), kernel.to(dtype), kernel_id="a")])
+    assert job.path == path and job.out.dtype == dtype
+    tol = 1e-12 if dtype == torch.float64 else 1e-6
     for c in range(2):
         want = convolve2d(data[c].numpy(), kernel[0].numpy(), mode="same")
-        torch.testing.assert_close(job.out[c], torch.from_numpy(want), rtol=0, atol=1e-12)
+        torch.testing.assert_close(job.out[c].double(), torch.from_numpy(want), rtol=0, atol=tol)
 
 
 def test_a_point_keeps_its_energy_and_lands_where_the_kernel_puts_it():
@@ -147,8 +175,8 @@ def test_ffts_are_chunked_by_the_memory_budget_without_changing_pixels(monkeypat
     calls = []
     chunk = convolve._fft_chunk
     monkeypatch.setattr(convolve, "_fft_chunk", lambda jobs, *a: calls.append(len(jobs)) or chunk(jobs, *a))
-    # A 14 x 14 FFT: each channel's input, product and output spectra are 3 x 14 x 8 complex128.
-    budget = {} if channels_per_chunk is None else dict(memory_bytes=channels_per_chunk * 3 * 14 * 8 * 16)
+    # A 16 x 16 FFT: each channel's input, product and output spectra are 3 x 16 x 9 complex128.
+    budget = {} if channels_per_chunk is None else dict(memory_bytes=channels_per_chunk * 3 * 16 * 9 * 16)
     split = convolve_jobs([ConvJob(small, kernel, 0), ConvJob(big, kernel, 0)], **budget)
     assert len(calls) == chunks and sum(calls) == 2
     for a, b in zip(whole, split):
@@ -190,10 +218,10 @@ def test_a_chunks_time_is_shared_by_area_and_every_path_reports_its_own(monkeypa
     ticks = iter(range(10, 1000))
     monkeypatch.setattr(convolve, "time", SimpleNamespace(perf_counter=lambda: float(next(ticks))))
     g = torch.Generator().manual_seed(7)
-    kernel = asymmetric_kernel(9)  # radius 4: both crops below take a 14 x 18 FFT
+    kernel = asymmetric_kernel(9)  # radius 4: both crops below take a 16 x 20 FFT
     a = torch.rand(1, 10, 13, generator=g, dtype=torch.float64)
     b = torch.rand(3, 9, 14, generator=g, dtype=torch.float64)
-    jobs = convolve_jobs([ConvJob(a, kernel, 0), ConvJob(a, asymmetric_kernel(5), 1), ConvJob(b, kernel, 0)])
+    jobs = convolve_jobs([ConvJob(a, kernel, 0), ConvJob(a, asymmetric_kernel(3), 1), ConvJob(b, kernel, 0)])
     assert [j.path for j in jobs] == ["fft", "direct", "fft"]
     assert jobs[1].seconds == 1.0  # one tick of its own
     # One chunk, one tick: 130 and 378 of its 508 channel-pixels.
@@ -206,7 +234,7 @@ def test_a_chunks_time_is_shared_by_area_and_every_path_reports_its_own(monkeypa
     assert job.path == "fft/4" and job.seconds == 2.0
 
 
-def test_the_budget_counts_the_half_spectrum_of_an_odd_fft_width(monkeypatch):
+def test_the_budget_counts_the_half_spectrum_of_the_fft_width(monkeypatch):
     calls = []
     chunk = convolve._fft_chunk
     monkeypatch.setattr(convolve, "_fft_chunk", lambda jobs, *a: calls.append(len(jobs)) or chunk(jobs, *a))
@@ -214,15 +242,16 @@ def test_the_budget_counts_the_half_spectrum_of_an_odd_fft_width(monkeypatch):
     kernel = asymmetric_kernel(9)
     jobs = [ConvJob(torch.rand(1, 10, 11, generator=g, dtype=torch.float64), kernel, 0),
             ConvJob(torch.rand(3, 10, 11, generator=g, dtype=torch.float64), kernel, 0)]
-    # A 14 x 15 FFT: 15 // 2 + 1 = 8 complex columns, so 4 channels fit 4 x 3 x 14 x 8 x 16 bytes.
-    convolve_jobs(jobs, memory_bytes=4 * 3 * 14 * 8 * 16)
+    # A 16 x 16 FFT (10 + 4 and 11 + 4 rounded up): 16 // 2 + 1 = 9 complex columns, so 4 channels
+    # fit 4 x 3 x 16 x 9 x 16 bytes (counting all 16 columns, only 2 would).
+    convolve_jobs(jobs, memory_bytes=4 * 3 * 16 * 9 * 16)
     assert calls == [2]
 
 
 @pytest.mark.parametrize("fit,chunks", [(2, [2, 2]), (3, [3, 1]), (0, [1, 1, 1, 1])])
 def test_float32_chunks_count_every_channel_and_complex64_spectra(monkeypatch, fit, chunks):
-    """Four one-channel float32 jobs on a 14 x 14 FFT: a channel's input, product
-    and output spectra are 3 x 14 x 8 complex64 (8 bytes), so a budget of ``fit``
+    """Four one-channel float32 jobs on a 16 x 16 FFT: a channel's input, product
+    and output spectra are 3 x 16 x 9 complex64 (8 bytes), so a budget of ``fit``
     channels' worth cuts chunks after every ``fit`` jobs; a budget below one
     channel still convolves one job at a time."""
     calls = []
@@ -230,5 +259,5 @@ def test_float32_chunks_count_every_channel_and_complex64_spectra(monkeypatch, f
     monkeypatch.setattr(convolve, "_fft_chunk", lambda jobs, *a: calls.append(len(jobs)) or chunk(jobs, *a))
     g = torch.Generator().manual_seed(9)
     jobs = [ConvJob(torch.rand(1, 10, 10, generator=g), asymmetric_kernel(9).float(), 0) for _ in range(4)]
-    convolve_jobs(jobs, memory_bytes=max(1, fit * 3 * 14 * 8 * 8))
+    convolve_jobs(jobs, memory_bytes=max(1, fit * 3 * 16 * 9 * 8))
     assert calls == chunks

@@ -153,7 +153,7 @@ def hand_plan(**kw):
 def test_plan_prints_its_layers_convolutions_and_skipped_work():
     plan = hand_plan()
     # FFT crops: the layer's box grown by margin (5) and radius (5): 15 x 15 and 20 x 20 px,
-    # so FFTs of fast_size(15 + 5) = 20 and fast_size(20 + 5) = 25.
+    # so FFTs of fast_size(15 + 5) = 20 and fast_size(20 + 5) = 28.
     assert str(plan).splitlines() == [
         "plan: 2 x 50x40 px (3 channels, float32) at 9.375 arcmin/px, quality draft, soft layers every "
         "0.25 D, accommodation 0.5 D (PSF sizes are upper bounds until the PSFs exist)",
@@ -161,7 +161,7 @@ def test_plan_prints_its_layers_convolutions_and_skipped_work():
         "      0.7500        1.33        500    11     fft  batched FFT",
         "      0.5000           2       1500     5  direct  5 px kernel: direct convolution",
         "      0.0000         inf        100     1    copy  in focus: delta PSF, copied",
-        "3 layers, 5 convolutions; FFT sizes 20x20, 25x25; margin 5 px (reflect borders); mono PSFs "
+        "3 layers, 5 convolutions; FFT sizes 20x20, 28x28; margin 5 px (reflect borders); mono PSFs "
         "shared by all channels",
         "skipped: 1 empty layers never built; no occlusion work in 2 of 2 images (no depth jumps: "
         "layers add)",
@@ -192,9 +192,9 @@ def test_layer_sizes_and_reasons():
 def test_cost_counts_and_peak_memory_of_a_plan_worked_out_by_hand():
     plan = hand_plan()
     # Crops (padded coordinates): image 0 copy 10 x 20, direct 19 x 24, FFT 15 x 15 (20 x 20);
-    # image 1 direct 44 x 54 (clipped to the 50 x 60 padded frame), FFT 20 x 20 (25 x 25).
+    # image 1 direct 44 x 54 (clipped to the 50 x 60 padded frame), FFT 20 x 20 (28 x 28).
     # 3 colour channels + 1 coverage channel.
-    fft = 4 * 400 * math.log2(400) + 4 * 625 * math.log2(625)
+    fft = 4 * 400 * math.log2(400) + 4 * 784 * math.log2(784)
     counts = plan_counts(plan)
     assert counts == pytest.approx(dict(fft=fft, direct=4 * (456 + 2376) * 25, copy=4 * 200,
                                         layering=3657, compositing=4 * 3657, rays=3 * 62_500, wave=0.0,
@@ -211,7 +211,7 @@ def test_cost_counts_and_peak_memory_of_a_plan_worked_out_by_hand():
     assert mono["wave"] == 1 + 5 ** 3 + 11 ** 3
     # Frames (image, output, coverage, coordinates) + crops (data and result) + FFT spectra
     # (4 channels x n1 x (n2 // 2 + 1) complex, 3 of them) + kernels.
-    frames, crops, spectra, kernels = 6000 * 8, 2 * 4 * 3657, 4 * 20 * 11 * 6 + 4 * 25 * 13 * 6, 147
+    frames, crops, spectra, kernels = 6000 * 8, 2 * 4 * 3657, 4 * 20 * 11 * 6 + 4 * 28 * 15 * 6, 147
     assert peak_bytes(plan) == 4 * (frames + crops + spectra + kernels)
     assert peak_bytes(hand_plan(dtype="float64")) == 8 * (frames + crops + spectra + kernels)
     assert peak_bytes(hand_plan(memory_bytes=4000)) == 4 * (frames + crops + 1000 + kernels)
@@ -243,9 +243,9 @@ def test_crops_near_depth_jumps_grow_by_the_fill_band_and_the_psf():
     assert [(j.image, j.layer, j.box, j.path, j.fft_shape) for j in plan.jobs()] == [
         (0, 0, (0, 20, 0, 30), "copy", None),  # grown by 0 + 0 + 5
         (0, 2, (0, 37, 3, 47), "direct", None),  # 2 + 5 + 5
-        (0, 3, (0, 40, 0, 50), "fft", (45, 56)),  # layers 2 and 3's boxes, grown by 5 + 5 + 5
+        (0, 3, (0, 40, 0, 50), "fft", (48, 56)),  # layers 2 and 3's boxes, grown by 5 + 5 + 5
         (1, 2, (0, 50, 0, 60), "direct", None),  # clipped to the 50 x 60 padded frame
-        (1, 3, (0, 50, 0, 60), "fft", (56, 70)),
+        (1, 3, (0, 50, 0, 60), "fft", (56, 72)),
     ]
     # A wide lower twin, narrower nearer layers, and a coarse grid (radius 4 >= 2 x 2).
     layers = (LayerPlan(1, 1.0, 1.0, (0,), ((0, 10, 0, 10),), 4, "fft/2"),

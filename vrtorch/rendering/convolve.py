@@ -17,16 +17,28 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-__all__ = ["ConvJob", "convolve_jobs", "conv_path", "fast_size", "fft_shape", "is_delta",
-           "lowres_factor", "shrink_kernel", "DIRECT_MAX_KERNEL"]
+__all__ = ["ConvJob", "convolve_jobs", "conv_path", "direct_max_kernel", "fast_size", "fft_shape",
+           "is_delta", "lowres_factor", "shrink_kernel"]
 
-DIRECT_MAX_KERNEL = 7  # kernels up to 7x7 go direct: cheaper than two FFTs at any window size
 DELTA_TOL = 1e-7  # a PSF with this much energy off-centre or less is a copy
 
 
+def direct_max_kernel(dtype: torch.dtype) -> int:
+    """Widest kernel applied directly rather than by FFT. float32 depthwise
+    convolutions run in oneDNN (channels-last): a 7x7 kernel over a 512x512
+    window costs about one FFT pair of it. float64 falls back to a generic
+    path some 20x slower from 5x5 on (scripts/bench_scaling.py), so only 3x3
+    goes direct there."""
+    return 3 if dtype == torch.float64 else 7
+
+
 def fast_size(n: int) -> int:
-    """Smallest m >= n whose only prime factors are 2, 3, 5 and 7 (fast FFT sizes)."""
-    m = max(1, n)
+    """Smallest m >= n that is a multiple of 4 with no prime factor above 7.
+    Real FFTs of lengths that are odd or
+    twice an odd number cost up to twice as much (525 = 3 x 5^2 x 7 against
+    540): summed over sizes 40..1100, multiples of 4 take 13% less time than
+    plain 7-smooth sizes, and none is 10% slower (torch's MKL FFT, 1 thread)."""
+    m = max(4, n + -n % 4)
     while True:
         k = m
         for p in (2, 3, 5, 7):
@@ -34,7 +46,7 @@ def fast_size(n: int) -> int:
                 k //= p
         if k == 1:
             return m
-        m += 1
+        m += 4
 
 
 def shrink_kernel(kernel: Tensor, f: int) -> Tensor:
@@ -77,12 +89,14 @@ def lowres_factor(radius: int, lowres_radius: int | None) -> int:
     return 2 ** int(math.log2(radius / lowres_radius))
 
 
-def conv_path(size: int, delta: bool, lowres_radius: int | None) -> str:
+def conv_path(size: int, delta: bool, lowres_radius: int | None,
+              dtype: torch.dtype = torch.float32) -> str:
     """How a (size x size) kernel is applied: ``"copy"`` (a delta), ``"direct"``
-    (up to DIRECT_MAX_KERNEL), ``"fft"``, or ``"fft/f"`` on an f-times coarser grid."""
+    (up to ``direct_max_kernel(dtype)``), ``"fft"``, or ``"fft/f"`` on an
+    f-times coarser grid."""
     if delta:
         return "copy"
-    if size <= DIRECT_MAX_KERNEL:
+    if size <= direct_max_kernel(dtype):
         return "direct"
     f = lowres_factor(size // 2, lowres_radius)
     return "fft" if f == 1 else f"fft/{f}"
@@ -108,7 +122,10 @@ def _direct(job: ConvJob) -> Tensor:
     k = job.kernel.shape[-1]
     # conv2d correlates; flipping the kernel makes it a convolution.
     weight = _tiled(job.kernel.flip(-1, -2), ch)[:, None]
-    return F.conv2d(job.data[None], weight, padding=k // 2, groups=ch)[0]
+    data = job.data[None]
+    if data.dtype == torch.float32:  # oneDNN's fast depthwise kernels want channels-last
+        data = data.contiguous(memory_format=torch.channels_last)
+    return F.conv2d(data, weight, padding=k // 2, groups=ch)[0].contiguous()
 
 
 def _shrink(job: ConvJob, f: int) -> ConvJob:
@@ -134,7 +151,7 @@ def convolve_jobs(jobs: list[ConvJob], *, memory_bytes: int = 1 << 30,
     fft_groups: dict[tuple[int, int], list[ConvJob]] = {}
     shrunk: list[tuple[ConvJob, ConvJob, int]] = []
     for job in jobs:
-        job.path = conv_path(job.kernel.shape[-1], is_delta(job.kernel), lowres_radius)
+        job.path = conv_path(job.kernel.shape[-1], is_delta(job.kernel), lowres_radius, job.data.dtype)
         t0 = time.perf_counter()
         if job.path == "copy":
             job.out = job.data.clone()
@@ -180,6 +197,20 @@ def _tiled(t: Tensor, ch: int) -> Tensor:
     return t.expand(ch, *t.shape[1:]) if t.shape[0] == 1 else t.repeat(ch // t.shape[0], *[1] * (t.ndim - 1))
 
 
+def _convolve_spectra(batch: Tensor, kernels: Tensor, n1: int, n2: int) -> Tensor:
+    """``irfft2(rfft2(batch) * kernels)`` for (N, n1, n2) channels and their
+    (N, n1, n2 // 2 + 1) kernel spectra. On the CPU one channel at a time, from
+    a fresh copy: MKL's batched FFTs vectorise across the batch, and a product
+    vectorises by position, so a channel's result would change in its last
+    bits with what shares its chunk, and a render would differ alone and
+    batched (tests/rendering/test_convolve.py). One at a time costs the same
+    for large FFTs."""
+    if batch.device.type != "cpu":
+        return torch.fft.irfft2(torch.fft.rfft2(batch) * kernels, s=(n1, n2))
+    return torch.cat([torch.fft.irfft2(torch.fft.rfft2(x.clone()) * k, s=(n1, n2))
+                      for x, k in zip(batch.split(1), kernels.split(1))])
+
+
 def _kernel_spectrum(kernel: Tensor, n1: int, n2: int) -> Tensor:
     """rfft2 of the kernel placed with its centre at index (0, 0) (circular shift)."""
     k = kernel.shape[-1]
@@ -205,7 +236,7 @@ def _fft_chunk(chunk: list[ConvJob], n1: int, n2: int, spectra: dict) -> None:
             spectra[job.kernel_id] = _kernel_spectrum(job.kernel, n1, n2)
         kernels.append(_tiled(spectra[job.kernel_id], ch))
         row += ch
-    out = torch.fft.irfft2(torch.fft.rfft2(batch) * torch.cat(kernels), s=(n1, n2))
+    out = _convolve_spectra(batch, torch.cat(kernels), n1, n2)
     elapsed = time.perf_counter() - t0
     area = sum(s[0] * s[1] * s[2] for s in sizes)
     row = 0

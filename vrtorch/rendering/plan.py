@@ -194,7 +194,8 @@ class RenderPlan:
             kernel = kernels[layer.index]
             size = kernel.shape[-1]
             layers.append(replace(layer, radius=size // 2,
-                                  path=conv_path(size, is_delta(kernel), self.lowres_radius)))
+                                  path=conv_path(size, is_delta(kernel), self.lowres_radius,
+                                                getattr(torch, self.dtype))))
         return replace(self, layers=tuple(layers), psf_exact=True,
                        psf_channels=next(iter(kernels.values())).shape[0] if kernels else self.psf_channels)
 
@@ -397,7 +398,8 @@ def plan_render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float,
     if isinstance(optics, PSFStack):
         return plan.with_kernels(stack_kernels(plan, stack))
     return replace(plan, layers=tuple(
-        replace(layer, path=conv_path(layer.psf_size, False, plan.lowres_radius)) for layer in layers))
+        replace(layer, path=conv_path(layer.psf_size, False, plan.lowres_radius, image.dtype))
+        for layer in layers))
 
 
 def _reference_plan(image, depth_m, optics, *, layer_spacing, method, assignment, generator,
