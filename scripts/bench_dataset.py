@@ -12,8 +12,12 @@
    proximity, batched), and depth-aware: ``render`` of a tilted plane
    (0.4 to 5 m, several layers) with one eye per image. The PSF cache is off
    (``cache_bytes=0``): every pair builds its own PSF.
+   Section 2 runs twice: with glibc's malloc defaults, then after
+   ``vrtorch.keep_freed_memory()`` (what the CLI does), which applies to
+   every row alike, deepinv's included (one process).
 3. The plane dataset through a DataLoader with 0 workers (the main process,
-   all cores' threads), 1 and 2 workers (one torch thread each).
+   all cores' threads), 1 and 2 workers (one torch thread each), freed
+   memory kept.
 
 deepinv is a benchmark-only peer: it lives in ``.venv-bench`` (docs/benchmarks.md
 says how to make it), never in vrtorch's environment; without it the deepinv
@@ -46,7 +50,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchlib import Report, cpu_name  # noqa: E402
 
 import vrtorch  # noqa: E402
-from vrtorch import AberrationDataset, EyeSampler, psf_stack, psf_stacks, render  # noqa: E402
+from vrtorch import AberrationDataset, EyeSampler, keep_freed_memory, psf_stack, psf_stacks, render  # noqa: E402
 from vrtorch.rendering.settings import QUALITY, RAYS_AT_PX  # noqa: E402
 from vrtorch.scenes import get_scene  # noqa: E402
 
@@ -117,9 +121,9 @@ def deepinv_pairs(crop: int, batch: int):
     return make, None
 
 
-def section_pairs(rep: Report, quick: bool, repeat: int, pairs: int, batch: int) -> None:
+def section_pairs(rep: Report, quick: bool, repeat: int, pairs: int, batch: int, malloc: str) -> None:
     crop = 64 if quick else 512
-    rep.say(f"## 2. Pairs per second, {crop}x{crop} RGB, a new eye per pair (batches of {batch})")
+    rep.say(f"## 2. Pairs per second, {crop}x{crop} RGB, a new eye per pair (batches of {batch}), {malloc}")
     rep.say()
     src = images(crop)
     results = {}
@@ -172,8 +176,8 @@ def section_pairs(rep: Report, quick: bool, repeat: int, pairs: int, batch: int)
     for n in notes:
         rep.say(n)
     rep.say()
-    rep.data["pairs"] = dict(crop=crop, batch=batch, pairs=pairs, rates=rate, layers=layers,
-                             psf_px=psf_px, deepinv=why is None)
+    rep.data.setdefault("pairs", {})[malloc] = dict(crop=crop, batch=batch, pairs=pairs, rates=rate,
+                                                    layers=layers, psf_px=psf_px, deepinv=why is None)
 
 
 def kernel_sizes(src, crop: int) -> list[int]:
@@ -234,7 +238,10 @@ def main(argv=None) -> int:
             f"{load:.2f}")
     rep.say()
     section_psfs(rep, args.quick, repeat)
-    section_pairs(rep, args.quick, repeat, pairs, batch)
+    section_pairs(rep, args.quick, repeat, pairs, batch, "glibc malloc defaults")
+    kept = keep_freed_memory()
+    section_pairs(rep, args.quick, repeat, pairs, batch,
+                  "freed memory kept" if kept else "keep_freed_memory unavailable here (no glibc)")
     section_workers(rep, args.quick, pairs, batch)
     rep.say(f"(load average, 1 min: {load:.2f} at the start, {os.getloadavg()[0]:.2f} at the end, "
             f"on {CORES} cores; other processes share them.)")

@@ -5,6 +5,7 @@ becomes a stack of depth point spread functions; an image with a depth map is
 blurred layer by layer with them. Conventions: docs/physics.md.
 """
 from vrtorch._version import __version__
+from vrtorch.allocator import keep_freed_memory
 from vrtorch.errors import (
     ArgumentError,
     ConfigError,
@@ -70,6 +71,7 @@ __all__ = [
     "channel_weights",
     "execute",
     "focus_wavelength_nm",
+    "keep_freed_memory",
     "lca_diopters",
     "layered_scene",
     "load_patient",

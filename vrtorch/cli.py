@@ -15,6 +15,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from vrtorch.allocator import keep_freed_memory
 from vrtorch.errors import ArgumentError, ConfigError, VrtorchError
 
 DEFAULT_PATIENT = "builtin:thibos-average"
@@ -430,6 +431,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    keep_freed_memory()  # FFT buffers reused, not faulted in afresh (vrtorch.allocator)
     try:
         return args.run(args)
     except VrtorchError as e:

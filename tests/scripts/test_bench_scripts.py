@@ -105,4 +105,6 @@ def test_bench_dataset_quick(tmp_path):
     for heading in ("## 1.", "## 2.", "## 3."):
         assert heading in table
     data = json.loads((tmp_path / "bench_dataset.json").read_text())
-    assert set(data["workers"]) == {"0", "1", "2"} and min(data["pairs"]["layers"]) >= 4
+    assert set(data["workers"]) == {"0", "1", "2"}
+    runs = list(data["pairs"].values())  # glibc's defaults, then freed memory kept
+    assert len(runs) == 2 and all(min(run["layers"]) >= 4 for run in runs)
