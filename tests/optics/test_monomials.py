@@ -8,7 +8,7 @@ from torch.autograd import gradcheck
 from vrtorch import Wavefront
 from vrtorch.errors import OpticsError
 from vrtorch.optics.monomials import MAX_ORDER, MonomialGradient, zernike_to_monomials
-from vrtorch.optics.zernike import nm_to_ansi, num_terms, zernike_sum
+from vrtorch.optics.zernike import nm_to_ansi, num_terms, zernike_basis, zernike_sum
 from vrtorch.psf.rays import ray_slopes
 
 
@@ -52,3 +52,24 @@ def test_ray_slopes_use_it_up_to_max_order_then_the_recursion():
     assert ray_slopes(high) == high.gradient
     with pytest.raises(OpticsError, match="MAX_ORDER"):
         MonomialGradient(high.coefficients)
+
+
+@pytest.mark.parametrize("order", [0, 1, 5, MAX_ORDER, 12])
+def test_rows_evaluate_to_the_zernike_polynomials(order):
+    """Each row, summed over its monomials at random points, is Z_j from the radial
+    recursion (vrtorch.optics.zernike), which shares no code with the conversion."""
+    g = torch.Generator().manual_seed(order)
+    r = torch.rand(400, generator=g, dtype=torch.float64).sqrt()
+    t = torch.rand(400, generator=g, dtype=torch.float64) * 2 * math.pi
+    x, y = r * torch.cos(t), r * torch.sin(t)
+    M = zernike_to_monomials(order)
+    values = torch.stack([x ** a * y ** (d - a) for d in range(order + 1) for a in range(d, -1, -1)])
+    want = zernike_basis(order, x, y)
+    assert M.shape == (num_terms(order), num_terms(order))
+    torch.testing.assert_close(M @ values, want, rtol=0, atol=1e-9 * float(want.abs().max()))
+
+
+def test_conversion_refuses_orders_int64_cannot_hold():
+    assert zernike_to_monomials(20).shape == (num_terms(20),) * 2
+    with pytest.raises(OpticsError, match=r"max_order: expected 0\.\.20 .*got 21"):
+        zernike_to_monomials(21)

@@ -5,6 +5,9 @@ import pytest
 import torch
 
 from vrtorch import OpticsError, Wavefront
+from vrtorch.optics.monomials import MAX_ORDER, zernike_to_monomials
+from vrtorch.optics.wavefront import _projected_rescale
+from vrtorch.optics.zernike import num_terms
 
 
 def test_refraction_test_vectors():
@@ -48,6 +51,41 @@ def test_rescale_preserves_wavefront_values():
     x = torch.tensor([0.0, 1.0, -1.5, 0.3], dtype=torch.float64)
     y = torch.tensor([0.0, -0.5, 1.2, 1.9], dtype=torch.float64)
     assert torch.allclose(r.evaluate(x, y), w.evaluate(x, y), atol=1e-12)
+
+
+@pytest.mark.parametrize("order", [1, 2, 4, 7, MAX_ORDER])
+def test_rescale_by_monomials_equals_the_projection_on_a_quadrature(order):
+    """Two exact methods, sharing no code: the monomials' scaling (used up to
+    MAX_ORDER) and the projection of W(e x, e y) on a quadrature (used above).
+    They differ by rounding, amplified by the monomial matrix's condition number
+    (1.2e3 at order 7, 3.3e4 at 10): the bound is cond x 4 eps x max |c|."""
+    g = torch.Generator().manual_seed(order)
+    c = torch.randn(num_terms(order), generator=g, dtype=torch.float64)
+    w = Wavefront(c, 6.0)
+    bound = float(torch.linalg.cond(zernike_to_monomials(order))) * 4 * 2.2e-16 * float(c.abs().max())
+    for new in (6.0, 5.1, 3.0, 0.5):
+        e = new / 6.0
+        got = w.rescale(new).coefficients
+        torch.testing.assert_close(got, _projected_rescale(c, order, e), rtol=0, atol=bound)
+
+
+def test_rescale_keeps_the_dtype_and_is_differentiable():
+    c = torch.tensor([0.0, 0.1, -0.2, 0.3, 1.0, -0.4, 0.05, 0.1, -0.2, 0.07], dtype=torch.float64)
+    f32 = Wavefront(c.float(), 6.0).rescale(4.0).coefficients
+    assert f32.dtype == torch.float32
+    torch.testing.assert_close(f32.double(), Wavefront(c, 6.0).rescale(4.0).coefficients, rtol=0, atol=1e-6)
+    assert torch.autograd.gradcheck(lambda v: Wavefront(v, 6.0).rescale(4.0).coefficients,
+                                    (c.clone().requires_grad_(True),))
+
+
+def test_rescale_above_max_order_projects_and_matches_the_closed_form():
+    """Order 12 (above MAX_ORDER): c_4^0' = e^4 c_4^0 and c_2^0' as in PHYSICS.md."""
+    w = Wavefront.from_zernike({(2, 0): 0.5, (4, 0): 0.2, (12, 0): 0.0}, pupil_mm=6.0)
+    assert w.max_order == 12 > MAX_ORDER
+    r = w.rescale(4.5)
+    e = 4.5 / 6.0
+    assert r.coefficient(4, 0) == pytest.approx(e ** 4 * 0.2, abs=1e-12)
+    assert r.coefficient(2, 0) == pytest.approx(e ** 2 * (0.5 - math.sqrt(15) * (1 - e * e) * 0.2), abs=1e-12)
 
 
 def test_rescale_up_is_an_error_naming_both_sizes():

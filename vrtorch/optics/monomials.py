@@ -12,44 +12,16 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 from torch import Tensor
 
 from vrtorch.errors import OpticsError
 from vrtorch.optics.zernike import ansi_to_nm, num_terms
 
-__all__ = ["MAX_ORDER", "zernike_to_monomials", "MonomialGradient", "powers"]
+__all__ = ["MAX_ORDER", "zernike_to_monomials", "MonomialGradient", "powers", "scaled_coefficients"]
 
 MAX_ORDER = 10  # float64 gradients within ~1e-12 of the recursion up to here (test)
-
-
-def _poly_mul(p: dict, q: dict) -> dict:
-    out: dict = {}
-    for (a, b), u in p.items():
-        for (c, d), v in q.items():
-            out[(a + c, b + d)] = out.get((a + c, b + d), 0) + u * v
-    return out
-
-
-def _zernike_poly(n: int, m: int) -> dict:
-    """The radial-times-angular part of Z_n^m (without its normalisation) as
-    ``{(a, b): integer coefficient of x^a y^b}``: exact, the radial
-    coefficients being integers."""
-    k = abs(m)
-    # Re / Im of (x + i y)^k: sum_j C(k, j) x^(k-j) (i y)^j.
-    trig = {(k - j, j): (-1) ** (j // 2) * math.comb(k, j)
-            for j in range(k + 1) if (j % 2 == 0) == (m >= 0)}  # real parts for cosine, imaginary for sine
-    out: dict = {}
-    rho2 = {(2, 0): 1, (0, 2): 1}
-    for s in range((n - k) // 2 + 1):
-        c = ((-1) ** s * math.factorial(n - s)
-             // (math.factorial(s) * math.factorial((n + k) // 2 - s) * math.factorial((n - k) // 2 - s)))
-        term = {(0, 0): c}
-        for _ in range((n - 2 * s - k) // 2):  # rho^(n - 2s - k) = (x^2 + y^2)^j
-            term = _poly_mul(term, rho2)
-        for key, v in _poly_mul(term, trig).items():
-            out[key] = out.get(key, 0) + v
-    return {key: v for key, v in out.items() if v != 0}
 
 
 def _monomials(degree: int) -> list[tuple[int, int]]:
@@ -58,18 +30,54 @@ def _monomials(degree: int) -> list[tuple[int, int]]:
 
 def zernike_to_monomials(max_order: int) -> Tensor:
     """(J, P) float64: row j holds Z_j (OSA/ANSI order, J = num_terms(max_order))
-    in the monomials ``x^a y^b``, a + b <= max_order, ordered by total degree."""
-    mono = _monomials(max_order)
-    col = {key: i for i, key in enumerate(mono)}
-    rows = []
-    for j in range(num_terms(max_order)):
-        n, m = ansi_to_nm(j)
-        norm = math.sqrt(2 * (n + 1) / (1 + (m == 0)))
-        row = [0.0] * len(mono)
-        for key, v in _zernike_poly(n, m).items():
-            row[col[key]] = v * norm
-        rows.append(row)
-    return torch.tensor(rows, dtype=torch.float64)
+    in the monomials ``x^a y^b``, a + b <= max_order, ordered by total degree
+    (so P = J: the matrix is square and invertible).
+
+    Z_n^m = norm * R_n^k(rho) * (cos or sin)(k theta), k = |m|, with
+    ``R = sum_s c_s rho^(n - 2s)``, ``c_s = (-1)^s (n-s)! / (s! ((n+k)/2-s)! ((n-k)/2-s)!)``,
+    ``rho^(n-2s-k) = (x^2 + y^2)^q = sum_i C(q, i) x^(2i) y^(2q-2i)`` and
+    ``rho^k (cos, sin)(k theta) = Re, Im (x + i y)^k = sum_t C(k, t) i^t x^(k-t) y^t``
+    (even t for cosines, odd for sines). Every term (j, s, i, t) at once, in
+    exact integer arithmetic, then the norm; int64 holds 20! but not 21!."""
+    N = max_order
+    if not 0 <= N <= 20:
+        raise OpticsError(f"max_order: expected 0..20 (exact in int64), got {N}")
+    J = num_terms(N)
+    nm = np.array([ansi_to_nm(j) for j in range(J)]).reshape(J, 2)
+    fact = np.array([math.factorial(v) for v in range(N + 1)], dtype=np.int64)
+    comb = np.array([[math.comb(u, v) for v in range(N + 1)] for u in range(N + 1)], dtype=np.int64)
+    n, m = nm[:, 0, None, None, None], nm[:, 1, None, None, None]
+    k = np.abs(m)
+    s = np.arange(N // 2 + 1)[None, :, None, None]
+    i = np.arange(N // 2 + 1)[None, None, :, None]
+    t = np.arange(N + 1)[None, None, None, :]
+    q = (n - 2 * s - k) // 2
+    j, s, i, t = np.nonzero((2 * s <= n - k) & (i <= q) & (t <= k) & ((t % 2 == 0) == (m >= 0)))
+    n, m = nm[j, 0], nm[j, 1]
+    k = np.abs(m)
+    q = (n - 2 * s - k) // 2
+    c = (-1) ** s * fact[n - s] // (fact[s] * fact[(n + k) // 2 - s] * fact[(n - k) // 2 - s])
+    coefficient = c * comb[q, i] * comb[k, t] * (-1) ** (t // 2)
+    a, b = 2 * i + k - t, 2 * (q - i) + t
+    degree = a + b
+    M = np.zeros((J, J), dtype=np.int64)
+    np.add.at(M, (j, degree * (degree + 1) // 2 + degree - a), coefficient)  # column of x^a y^b
+    norm = np.sqrt(2 * (nm[:, 0] + 1) / (1 + (nm[:, 1] == 0)))
+    return torch.from_numpy(M * norm[:, None])
+
+
+def scaled_coefficients(coefficients: Tensor, e: float) -> Tensor:
+    """Zernike coefficients of ``W(e x, e y)`` (the same order; float64): in the
+    monomials ``x^a y^b`` scaling multiplies each by ``e^(a + b)``, and the
+    square Zernike-to-monomial matrix takes them back. Exact to rounding up to
+    ``MAX_ORDER`` (its condition number is 1.2e3 at order 7, 3.3e4 at 10)."""
+    N = ansi_to_nm(coefficients.numel() - 1)[0]
+    if N > MAX_ORDER:
+        raise OpticsError(f"coefficients: order {N} above MAX_ORDER {MAX_ORDER}")
+    M = zernike_to_monomials(N).to(coefficients.device)
+    degree = torch.tensor([a + b for a, b in _monomials(N)], dtype=torch.float64, device=M.device)
+    scaled = (coefficients.to(torch.float64) @ M) * e ** degree
+    return torch.linalg.solve(M.T, scaled)  # c' M = scaled
 
 
 class MonomialGradient:

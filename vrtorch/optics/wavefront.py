@@ -16,6 +16,7 @@ from torch import Tensor
 
 from vrtorch.errors import ArgumentError, OpticsError, check_finite, check_range
 from vrtorch.optics.chromatic import DEFAULT_DISPLAY, focus_wavelength_nm, lca_diopters
+from vrtorch.optics.monomials import MAX_ORDER, scaled_coefficients
 from vrtorch.optics.zernike import (
     ansi_to_nm,
     nm_to_ansi,
@@ -70,6 +71,24 @@ def focus_proximity(distance_m: float, name: str = "focus_m") -> float:
 
 def _pupil(name: str, value: float) -> float:
     return check_range(name, value, 0.0, MAX_PUPIL_MM, "mm", low_open=True)
+
+
+def _projected_rescale(coefficients: Tensor, N: int, e: float) -> Tensor:
+    """Coefficients of ``W(e x, e y)`` by projection on a quadrature exact for
+    the products of two order-N terms (see ``Wavefront.rescale``)."""
+    dtype, device = coefficients.dtype, coefficients.device
+    # rho-integrand R_a R_b rho has degree <= 2N + 1: N + 1 Gauss nodes are exact.
+    nodes, weights = np.polynomial.legendre.leggauss(N + 1)
+    rho = torch.as_tensor((nodes + 1) / 2, dtype=dtype, device=device)
+    w_rho = torch.as_tensor(weights / 2, dtype=dtype, device=device) * rho
+    n_theta = 2 * N + 2  # exact for trigonometric polynomials of degree <= 2N + 1
+    theta = torch.arange(n_theta, dtype=dtype, device=device) * (2 * math.pi / n_theta)
+    R, T = torch.meshgrid(rho, theta, indexing="ij")
+    x, y = R * torch.cos(T), R * torch.sin(T)
+    Z = zernike_basis(N, x, y)  # (J, K, n_theta)
+    W_scaled = zernike_sum(coefficients, e * x, e * y)
+    w = w_rho[:, None] * (2 * math.pi / n_theta) / math.pi  # disk mean: (1/pi) int rho drho dtheta
+    return torch.einsum("jkt,kt->j", Z, W_scaled * w)
 
 
 def rescale_pupil(measured_mm: float, pupil_mm: float) -> float:
@@ -274,28 +293,23 @@ class Wavefront:
         return got, f"cannot focus {focus_m:g} m ({reason}); accommodating {got:.2f} D"
 
     def rescale(self, pupil_mm: float) -> Wavefront:
-        """Coefficients for a smaller (or equal) pupil, by exact projection.
+        """Coefficients for a smaller (or equal) pupil, exactly.
 
-        Evaluates ``W(e rho, theta)`` with ``e = pupil_mm / self.pupil_mm`` on a
-        Gauss-Legendre x uniform-angle quadrature that integrates polynomials of
-        twice the expansion's order exactly, and projects onto the same basis.
+        ``W(e rho, theta)`` with ``e = pupil_mm / self.pupil_mm`` is a
+        polynomial of the same order. Up to ``MAX_ORDER`` its coefficients come
+        from the monomials (``scaled_coefficients``: one small linear solve);
+        above, from a Gauss-Legendre x uniform-angle quadrature that integrates
+        polynomials of twice the expansion's order exactly, projected onto the
+        same basis. The two agree to rounding times the monomials' condition
+        number (3e-15 of the coefficients at order 7; tests/optics/test_wavefront.py).
         A larger pupil is an error: coefficients do not extrapolate.
         """
         new = rescale_pupil(self.pupil_mm, pupil_mm)
         e = new / self.pupil_mm
-        N = self.max_order
-        # rho-integrand R_a R_b rho has degree <= 2N + 1: N + 1 Gauss nodes are exact.
-        nodes, weights = np.polynomial.legendre.leggauss(N + 1)
-        rho = torch.as_tensor((nodes + 1) / 2, dtype=self.dtype, device=self.device)
-        w_rho = torch.as_tensor(weights / 2, dtype=self.dtype, device=self.device) * rho
-        n_theta = 2 * N + 2  # exact for trigonometric polynomials of degree <= 2N + 1
-        theta = torch.arange(n_theta, dtype=self.dtype, device=self.device) * (2 * math.pi / n_theta)
-        R, T = torch.meshgrid(rho, theta, indexing="ij")
-        x, y = R * torch.cos(T), R * torch.sin(T)
-        Z = zernike_basis(N, x, y)  # (J, K, n_theta)
-        W_scaled = zernike_sum(self.coefficients, e * x, e * y)
-        w = w_rho[:, None] * (2 * math.pi / n_theta) / math.pi  # disk mean: (1/pi) int rho drho dtheta
-        c = torch.einsum("jkt,kt->j", Z, W_scaled * w)
+        if self.max_order <= MAX_ORDER:
+            c = scaled_coefficients(self.coefficients, e).to(self.dtype)
+        else:
+            c = _projected_rescale(self.coefficients, self.max_order, e)
         return Wavefront(c, new, self.wavelength_nm)
 
     def evaluate(self, x_mm, y_mm) -> Tensor:
