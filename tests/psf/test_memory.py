@@ -28,6 +28,10 @@ _CHILD = textwrap.dedent("""
     prox = torch.linspace(0, cfg.pop("max_d"), cfg.pop("depths")).tolist()
     psf_stack(eye, prox[:1], **{**cfg, "rays": 1000})
     gc.collect()
+    # Keep what is resident now resident (where allowed): a page reclaimer (this machine
+    # runs DAMON) could evict some of it, and its return would count as growth.
+    import ctypes
+    ctypes.CDLL(None).mlockall(1)  # MCL_CURRENT; fails quietly without the privilege
     with open("/proc/self/statm") as f:
         before = int(f.read().split()[1]) * resource.getpagesize()
     st = psf_stack(eye, prox, **cfg)
