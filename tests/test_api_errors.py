@@ -2,6 +2,7 @@
 vrtorch error (a ValueError or OSError subclass naming the argument), never a
 bare ValueError, KeyError, IndexError, RuntimeError or ZeroDivisionError from
 deep inside torch or numpy."""
+import inspect
 import math
 
 import pytest
@@ -126,11 +127,14 @@ BAD = {
 VALUE_TYPES = {"Patient", "RenderPlan", "RenderReport", "RenderResult", "PlanesReference", "LayeredScene",
                "WarpPlan", "WarpReport"}
 ERRORS = {"VrtorchError", "ArgumentError", "ConfigError", "ShapeError", "OpticsError", "ImageIOError"}
+NO_ARGUMENTS = {"keep_freed_memory"}  # nothing to pass, so nothing to pass wrongly
 
 
 def test_every_public_callable_is_covered():
     public = {n for n in vrtorch.__all__ if callable(getattr(vrtorch, n))}
-    assert public - ERRORS - VALUE_TYPES == set(BAD), sorted((public - ERRORS - VALUE_TYPES) ^ set(BAD))
+    covered = public - ERRORS - VALUE_TYPES - NO_ARGUMENTS
+    assert covered == set(BAD), sorted(covered ^ set(BAD))
+    assert all(not inspect.signature(getattr(vrtorch, n)).parameters for n in NO_ARGUMENTS)
 
 
 @pytest.mark.parametrize("name,i,call", [(n, i, c) for n, calls in sorted(BAD.items())
