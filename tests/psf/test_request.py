@@ -177,7 +177,11 @@ def test_of_rescales_the_pupil_and_keeps_the_device_and_wavelength():
     eye = Wavefront.from_zernike({(2, 0): 0.4, (4, 0): 0.05}, pupil_mm=4.0, wavelength_nm=840.0)
     r = PSFRequest.of(eye, [0.0], 1.0, pupil_mm=3.0, device="cuda")
     assert r.pupil_mm == 3.0 and r.device == "cuda"
-    assert r.coefficients_um == tuple(eye.rescale(3.0).coefficients.tolist())
+    # The request's coefficients are the rescaled eye's, trailing zeros dropped.
+    rescaled = eye.rescale(3.0).coefficients.tolist()
+    assert r.coefficients_um == PSFRequest.of(eye.rescale(3.0), [0.0], 1.0).coefficients_um
+    assert list(r.coefficients_um) == rescaled[:len(r.coefficients_um)] and r.coefficients_um[-1] != 0
+    assert not any(rescaled[len(r.coefficients_um):])
     wf = PSFRequest.of(eye, [0.0], 1.0).wavefront()
     assert (wf.wavelength_nm, wf.dtype) == (840.0, torch.float64)
 
