@@ -448,3 +448,73 @@ def test_a_channel_sums_to_one_when_some_wavelengths_miss_its_window():
     st = psf_stack(eye, [0.0, 2.0], 1.0, rays=16, channels="rgb", size=3)
     assert st.meta["window_energy"][1] < 0.05
     assert torch.allclose(st.psf.sum(dim=(-2, -1)), torch.ones(2, 3, dtype=torch.float64), rtol=1e-12)
+
+
+@pytest.mark.parametrize("depths", [60, 5000])  # one trace of all depths, or (over TRACE_ALL_MAX) the extremes
+def test_support_and_windows_are_sized_at_the_pixels_pitch(depths):
+    """A flat 4 mm eye's disk at Delta D has radius 2 Delta mrad; the deepest depth's at
+    r = 40.01 px of 1 arcmin takes 2 ceil(r + 1) + 1 = 85 px (a pitch off by 0.1%
+    would make it 39.97 px and 83). The stack's width, its support and its widest
+    window all hold it, whether every depth is traced or only the extreme ones."""
+    from vrtorch.psf.build import TRACE_ALL_MAX, _prepare
+
+    assert 60 < TRACE_ALL_MAX < 5000
+    flat = Wavefront.from_zernike({}, pupil_mm=4.0)
+    prox = torch.linspace(0.0, 40.01 * ARCMIN_RAD * 1e3 / 2, depths, dtype=torch.float64)
+    job = _prepare(flat, prox, 1.0)
+    assert (job.size, job.meta["support_px"], max(job.own), job.own[0]) == (85, 85, 85, 3)
+
+
+@pytest.mark.parametrize("method", ["rays", "wave"])
+def test_windows_past_trace_all_max_pairs_are_each_depths_own(method):
+    """4,097 depths: more depth-wavelength pairs than one trace holds, so each
+    depth's window is traced on its own; they are what slice_windows says, and the
+    stack is sized to hold the widest."""
+    from vrtorch.psf.build import TRACE_ALL_MAX, _prepare, slice_windows
+
+    eye = Wavefront.from_zernike({(2, 0): 0.3, (3, 1): 0.1}, pupil_mm=4.0)
+    prox = torch.linspace(0.0, 2.0, TRACE_ALL_MAX + 1, dtype=torch.float64)
+    job = _prepare(eye, prox, 1.0, method=method, rays=1000)
+    want = slice_windows(eye, prox, 1.0, method=method)
+    assert job.own == want and job.size == max(want) and len(set(want)) > 10
+
+
+def test_meta_records_the_request():
+    """The stack's record holds the eye's coefficients, the support, and a display only
+    where one was used (RGB)."""
+    eye = Wavefront.from_zernike({(2, 0): 0.3, (3, 1): 0.1}, pupil_mm=4.0)
+    st = psf_stack(eye, [0.0, 1.0], 1.0, rays=1000)
+    assert st.meta["coefficients_um"] == eye.coefficients.tolist()
+    assert st.meta["support_px"] == st.size == max(st.meta["windows"])
+    assert st.meta["display"] is None and st.meta["channels"] == "mono"
+    rgb = psf_stack(eye, [0.0], 1.0, rays=1600, channels="rgb", display="Apple Studio Display")
+    assert rgb.meta["display"] == "Apple Studio Display"
+
+
+def test_rgb_channels_weight_each_wavelengths_psf_by_the_displays_primaries():
+    """A pure defocus (closed form, no ray noise) at three wavelengths: channel c of the
+    RGB stack is sum_l w_cl psf_l, w the given display's weights (each row sums to 1),
+    psf_l the mono stack at wavelength l alone, all in one 41 px window."""
+    from vrtorch.optics.chromatic import channel_weights
+
+    eye = Wavefront.from_zernike({(2, 0): 0.4}, pupil_mm=4.0)
+    lam = [450.0, 550.0, 610.0]
+    display = "Apple Studio Display"
+    rgb = psf_stack(eye, [0.5], 1.0, channels="rgb", wavelengths_nm=lam, display=display, size=41)
+    mono = torch.stack([psf_stack(eye, [0.5], 1.0, wavelengths_nm=[w], size=41).psf[0, 0] for w in lam])
+    w = torch.as_tensor(channel_weights("rgb", lam, display))
+    assert torch.allclose(rgb.psf[0], torch.einsum("cl,lhw->chw", w, mono), rtol=1e-12, atol=1e-15)
+    assert not torch.allclose(w, torch.as_tensor(channel_weights("rgb", lam)), rtol=1e-3)
+
+
+def test_rays_at_px_floor_counts_every_wavelength_groups_rays():
+    """Two wavelength groups of 8,192 random rays: a narrow slice halves down to 2,048 a
+    group, 4,096 in all, MIN_SLICE_RAYS (one group alone would stop at 4,096)."""
+    from vrtorch.psf.build import MIN_SLICE_RAYS, slice_ray_counts
+
+    eye = Wavefront.from_zernike({(2, 0): 0.3, (3, 1): 0.1}, pupil_mm=4.0)
+    st = psf_stack(eye, [-0.5, 3.0], 1.0, rays=16_384, wavelengths_nm=[500.0, 600.0], sampling="random",
+                   rays_at_px=63)
+    assert MIN_SLICE_RAYS == 4096 and st.meta["rays"] == 8192
+    assert st.meta["slice_rays"] == slice_ray_counts(8192, st.meta["windows"], 63, "random", groups=2)
+    assert min(st.meta["slice_rays"]) == 2048

@@ -5,9 +5,10 @@ import math
 import re
 
 import pytest
+import torch
 
 from vrtorch import Wavefront, psf_stack
-from vrtorch.errors import ArgumentError, OpticsError
+from vrtorch.errors import ArgumentError, OpticsError, VrtorchError
 from vrtorch.psf.build import PSFTooWideError, _round3
 from vrtorch.psf.stack import ARCMIN_RAD
 from vrtorch.psf.memory import default_memory_limit, format_bytes
@@ -262,3 +263,90 @@ def test_a_window_no_ray_reaches_is_refused_not_nan():
     assert str(info.value) == ("the PSF at 2 D has no light in its 1 px window (16 rays): "
                                "use more rays or a larger size")
     assert float(psf_stack(eye, [2.0], 1.0, rays=4096, size=1).psf.sum()) == 1.0  # rays that land: normalised
+
+
+@pytest.mark.parametrize("kwargs,error,message", [
+    (dict(pixel_arcmin=10800.5), OpticsError, "pixel_arcmin: expected a value in (0, 10800] arcmin, got 10800.5"),
+    (dict(pixel_arcmin=0.0), OpticsError, "pixel_arcmin: expected a value in (0, 10800] arcmin, got 0.0"),
+    (dict(accommodation=30.5), OpticsError, "accommodation: expected a value in [0, 30] D, got 30.5"),
+    (dict(rays=0), OpticsError, "rays: expected a positive integer, got 0"),
+    (dict(rays_at_px=2048), OpticsError, "rays_at_px: expected None or a width in 1..2047 pixels, got 2048"),
+    (dict(rays_at_px=0), OpticsError, "rays_at_px: expected None or a width in 1..2047 pixels, got 0"),
+    (dict(seed=-1), ArgumentError, "seed: expected an integer in [0, 2^63 - 1], got -1"),
+    (dict(seed=2**63), ArgumentError, "seed: expected an integer in [0, 2^63 - 1], got 9223372036854775808"),
+    (dict(seed=1.5), ArgumentError, "seed: expected an integer in [0, 2^63 - 1], got 1.5"),
+    (dict(memory_limit_bytes=0), ArgumentError, "memory_limit_bytes: expected a value in (0, inf] bytes, got 0"),
+    (dict(memory_limit_bytes=-5.0), ArgumentError,
+     "memory_limit_bytes: expected a value in (0, inf] bytes, got -5.0"),
+], ids=["pitch-over", "pitch-zero", "accommodation-over", "no-rays", "rays-at-px-over", "rays-at-px-zero",
+        "seed-negative", "seed-over", "seed-fraction", "no-memory", "negative-memory"])
+def test_each_argument_is_refused_just_past_its_range_with_the_whole_message(kwargs, error, message):
+    """Just outside each range: the error's own type and the whole line, which names the
+    field, its valid range with its unit, and the value given."""
+    args = {**dict(proximities=[0.0], pixel_arcmin=1.0, rays=1000), **kwargs}
+    with pytest.raises(VrtorchError) as info:
+        psf_stack(COMA, **args)
+    assert type(info.value) is error and str(info.value) == message
+
+
+@pytest.mark.parametrize("kwargs,meta", [
+    (dict(pixel_arcmin=10800.0), dict(rays=1024)),  # a 180 deg pixel: the widest pitch allowed
+    (dict(proximities=[30.0], accommodation=30.0), dict(rays=1024)),  # the most accommodation, focused
+    (dict(rays=1), dict(rays=1)),  # one ray: a 1 x 1 stratified grid
+    (dict(rays=1, sampling="random"), dict(rays=1)),  # one random ray, not rounded up
+    # Every slice is at least 1 px wide: all 10^4 rays; a slice far narrower than 2047 px
+    # takes the fewest halving level of 100^2 at or above MIN_SLICE_RAYS, 71^2.
+    (dict(rays=10_000, rays_at_px=1), dict(rays_at_px=1, slice_rays=[10_000])),
+    (dict(rays=10_000, rays_at_px=2047), dict(rays_at_px=2047, slice_rays=[5041])),
+    (dict(seed=2**63 - 1), dict(seed=2**63 - 1)),
+    (dict(seed=0), dict(seed=0)),
+], ids=["pitch-max", "accommodation-max", "one-ray", "one-random-ray", "rays-at-px-1", "rays-at-px-max",
+        "seed-max", "seed-zero"])
+def test_each_argument_is_accepted_at_the_ends_of_its_range(kwargs, meta):
+    args = {**dict(proximities=[0.0], pixel_arcmin=1.0, rays=1000), **kwargs}
+    st = psf_stack(COMA, **args)
+    assert {k: st.meta[k] for k in meta} == meta
+    assert torch.allclose(st.psf.sum(dim=(-2, -1)), torch.ones(1, 1, dtype=torch.float64), atol=1e-12)
+
+
+def _exactly_at_the_limit(eye, proximities, pixel_arcmin, **kwargs):
+    """psf_stack at a memory limit of exactly its estimate fits; a byte less is refused."""
+    from vrtorch.psf.memory import psf_stack_bytes
+
+    st = psf_stack(eye, proximities, pixel_arcmin, **kwargs)
+    C, L = st.psf.shape[1], len(st.meta["wavelengths_nm"])
+    need = dict(method="rays", depths=len(proximities), wavelengths=L, channels=C, size=st.size,
+                dtype=eye.dtype, max_order=eye.max_order, rays=st.meta["rays"],
+                stiles_crawford=kwargs.get("stiles_crawford", False))
+    limit = psf_stack_bytes(**need)
+    assert torch.equal(psf_stack(eye, proximities, pixel_arcmin, memory_limit_bytes=limit, **kwargs).psf, st.psf)
+    with pytest.raises(ArgumentError, match=r"^psf_stack: expected to need .* \(memory_limit_bytes\): "):
+        psf_stack(eye, proximities, pixel_arcmin, memory_limit_bytes=limit - 1, **kwargs)
+    return psf_stack_bytes, need
+
+
+def test_memory_estimate_at_exactly_the_limit_counts_dtype_and_apodisation():
+    """A float32 Stiles-Crawford stack of ten depths, 1,024 rays: the scatter step
+    (40 numbers a ray-depth pair) is its peak, and the apodisation weight (4 bytes a
+    ray) and float32 itself are in it: the exact estimate fits, a byte less does not."""
+    eye = Wavefront.from_zernike({(2, 0): 0.6, (3, 1): 0.1}, pupil_mm=4.0, dtype=torch.float32)
+    bytes_of, need = _exactly_at_the_limit(eye, [0.1 * k for k in range(10)], 1.0, rays=1024,
+                                           stiles_crawford=True)
+    assert bytes_of(**need) == bytes_of(**{**need, "stiles_crawford": False}) + 4 * 1024
+    assert bytes_of(**need) < bytes_of(**{**need, "dtype": torch.float64})
+
+
+def test_memory_estimate_at_exactly_the_limit_counts_colour_channels():
+    """RGB over 16 wavelengths of 256 rays: the histograms and the three-channel output
+    are the peak (16 channels would be more): the exact estimate fits, a byte less does not."""
+    bytes_of, need = _exactly_at_the_limit(COMA, [0.0], 1.0, rays=16 * 256, channels="rgb")
+    assert (need["channels"], need["wavelengths"]) == (3, 16)
+    assert bytes_of(**need) < bytes_of(**{**need, "channels": 16})
+
+
+def test_a_closed_form_stack_needs_no_memory_for_rays():
+    """A pure defocus is a disk, drawn without rays: a 1 x 1 px stack needs its
+    histograms and output alone, 248 bytes (one ray's trace would hold 768)."""
+    eye = Wavefront.from_zernike({(2, 0): 0.5}, pupil_mm=4.0)
+    bytes_of, need = _exactly_at_the_limit(eye, [0.0], 1.0, size=1)
+    assert need["rays"] == 0 and bytes_of(**need) == 248 and bytes_of(**{**need, "rays": 1}) == 768
