@@ -1,11 +1,13 @@
 """Many eyes in one call: psf_stacks, build_requests and PSFCache.get_many give
-what one call per eye gives, bit for bit."""
+what one call per eye gives, bit for bit; and the pupil samples they share."""
+import math
+
 import pytest
 import torch
 
 from vrtorch import ArgumentError, PSFCache, PSFRequest, ThinLens, Wavefront, psf_stack, random_eye
 from vrtorch.psf import build_requests, psf_stacks
-from vrtorch.psf.rays import ray_psfs, ray_psfs_many
+from vrtorch.psf.rays import ray_psfs, ray_psfs_many, sample_pupil
 
 
 def _eyes(dtype=torch.float64):
@@ -149,3 +151,95 @@ def test_psf_stacks_without_options_is_psf_stack_with_its_defaults(method):
     one = psf_stack(eye, [0.5], 2.0, method=method, rays=4096)
     assert st.meta == one.meta and st.meta["seed"] == 0
     assert torch.equal(st.psf, one.psf)
+
+
+def _concentric(su, sv):
+    """Shirley & Chiu's concentric map of the square [-1, 1]^2 onto the unit disk."""
+    use_u = su.abs() > sv.abs()
+    r = torch.where(use_u, su, sv)
+    phi = torch.where(use_u, (math.pi / 4) * sv / su, (math.pi / 2) - (math.pi / 4) * su / sv)
+    return r * torch.cos(phi), r * torch.sin(phi)
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_sample_pupil_draws_are_the_seeds(dtype):
+    """The rays a seed gives (the cache keys on it): "random" is R sqrt(u) (cos 2 pi v,
+    sin 2 pi v) for n uniforms u, then n uniforms v; "stratified" jitters cell (i, j)
+    of a k x k grid by the next 2 k^2 uniforms (columns' then rows'), mapped
+    concentrically. Each call takes exactly those draws: a second call is the next."""
+    g, ref = torch.Generator().manual_seed(7), torch.Generator().manual_seed(7)
+    R, n, k = 2.5, 1000, 30
+    tol = 1e-5 if dtype == torch.float32 else 1e-13
+    for _ in range(2):
+        u = torch.rand(n, generator=ref, dtype=dtype)
+        v = torch.rand(n, generator=ref, dtype=dtype)
+        x, y = sample_pupil(n, R, g, sampling="random", dtype=dtype)
+        assert x.dtype == y.dtype == dtype
+        assert torch.allclose(x, R * u.sqrt() * torch.cos(2 * math.pi * v), rtol=0, atol=tol)
+        assert torch.allclose(y, R * u.sqrt() * torch.sin(2 * math.pi * v), rtol=0, atol=tol)
+    for _ in range(2):
+        jit = torch.rand((2, k, k), generator=ref, dtype=dtype)
+        i = torch.arange(k, dtype=dtype)
+        su = ((i[None, :] + jit[0]) / k * 2 - 1).reshape(-1)
+        sv = ((i[:, None] + jit[1]) / k * 2 - 1).reshape(-1)
+        wx, wy = _concentric(su, sv)
+        x, y = sample_pupil(k * k - 5, R, g, dtype=dtype)  # rounds to k^2
+        assert x.dtype == y.dtype == dtype
+        assert torch.allclose(x, R * wx, rtol=0, atol=tol) and torch.allclose(y, R * wy, rtol=0, atol=tol)
+
+
+@pytest.mark.parametrize("sampling", ["random", "stratified"])
+def test_sample_pupil_covers_the_disk_uniformly(sampling):
+    """Uniform over the disk of radius R: every point inside; <x> = <y> = 0,
+    <x^2> = <y^2> = R^2 / 4, and a quarter of the points in each quadrant and in each
+    of four equal-area rings (to 5 sigma of 40,000 samples)."""
+    R, n = 1.5, 40_000
+    x, y = sample_pupil(n, R, torch.Generator().manual_seed(11), sampling=sampling)
+    assert x.numel() == n
+    r2 = (x * x + y * y) / R ** 2
+    assert float(r2.max()) <= 1 + 1e-12
+    sigma = 1 / math.sqrt(n)
+    for m, want in ((x.mean() / R, 0.0), (y.mean() / R, 0.0), ((x * x).mean() / R ** 2, 0.25),
+                    ((y * y).mean() / R ** 2, 0.25)):
+        assert abs(float(m) - want) < 5 * sigma
+    quadrant = (x > 0).long() * 2 + (y > 0).long()
+    ring = (r2 * 4).floor().clamp(max=3).long()
+    for cells in (quadrant, ring):
+        share = torch.bincount(cells, minlength=4).double() / n
+        assert torch.allclose(share, torch.full((4,), 0.25, dtype=torch.float64), atol=5 * sigma)
+
+
+def test_float32_stiles_crawford_rays_are_float32():
+    """An apodised float32 eye splats float32 weights: its PSFs are float32 and the
+    float64 eye's to float32 rounding."""
+    eye = _eyes()[0]
+    defocus = torch.tensor([[0.5]], dtype=torch.float64)
+
+    def run(wf):
+        return ray_psfs(wf, defocus, 41, 0.29, rays=4096, generator=torch.Generator().manual_seed(3),
+                        stiles_crawford=True)[0]
+
+    got = run(eye.to(dtype=torch.float32))
+    assert got.dtype == torch.float32
+    assert torch.allclose(got.double(), run(eye), atol=1e-6)
+
+
+@pytest.mark.parametrize("sampling", ["stratified", "random"])
+def test_ray_psf_centroid_is_the_mean_of_the_seeds_float64_rays(sampling):
+    """The bilinear splat keeps each ray's first moment: a slice's centroid is the mean
+    position (grad W - delta (x, y)) / pitch, rows down, of the rays sample_pupil
+    draws in float64 from the seed on the unit disk, scaled to the pupil, whatever
+    the eye's dtype (to its rounding)."""
+    eye = Wavefront.from_zernike({(2, 0): 0.3, (3, 1): 0.2, (1, 1): 0.4}, pupil_mm=4.0)
+    delta, pitch, size = 0.7, 0.29, 61
+    x, y = sample_pupil(2000, 1.0, torch.Generator().manual_seed(9), sampling=sampling, dtype=torch.float64)
+    gx, gy = eye.gradient(2.0 * x, 2.0 * y)
+    want = torch.stack([(gx - delta * 2.0 * x).mean(), -(gy - delta * 2.0 * y).mean()]) / pitch
+    offsets = torch.arange(size, dtype=torch.float64) - size // 2
+    for wf, tol in ((eye, 1e-12), (eye.to(dtype=torch.float32), 1e-5)):
+        psf, energy = ray_psfs(wf, torch.tensor([[delta]], dtype=wf.dtype), size, pitch, rays=2000,
+                               generator=torch.Generator().manual_seed(9), sampling=sampling)
+        p = psf[0, 0].double()
+        assert float(energy[0, 0]) == pytest.approx(1.0, abs=1e-6)  # every ray inside the grid
+        got = torch.stack([(p.sum(0) * offsets).sum(), (p.sum(1) * offsets).sum()])
+        assert torch.allclose(got, want, rtol=0, atol=tol), (got, want)

@@ -75,3 +75,13 @@ def test_extent_of_an_oblique_astigmatism_is_traced_every_half_degree_of_the_rim
     assert max(rows) == pytest.approx(math.hypot(1, t), rel=1e-12) and min(rows) == pytest.approx(t, rel=1e-12)
     got = ray_extents_px(eye, torch.zeros(1, dtype=torch.float64), PITCH_MRAD)
     assert float(got[0]) == pytest.approx(r * max(rows) / PITCH_MRAD, rel=1e-12)
+
+
+def test_extent_of_a_float32_eye_is_traced_in_float32():
+    """A float32 eye's extents are float32, its own samples' (not the float64 eye's
+    rays promoted), within float32 rounding of the float64 eye's on the rim."""
+    eye = Wavefront.from_zernike({(2, 0): 0.5, (1, -1): 0.3}, pupil_mm=4.0)
+    d = torch.tensor([0.37, -2.0])
+    got = ray_extents_px(eye.to(dtype=torch.float32), d, PITCH_MRAD)
+    assert got.dtype == torch.float32
+    assert torch.allclose(got.double(), ray_extents_px(eye, d.double(), PITCH_MRAD), rtol=1e-6)
