@@ -138,6 +138,23 @@ def test_deterministic_for_a_seed():
     assert torch.equal(a.psf, b.psf) and not torch.equal(a.psf, c.psf)
 
 
+def test_an_integral_float_or_numpy_seed_is_that_seed(tmp_path):
+    """The seed check takes 4.0 and numpy integers as the integer 4 (as_integer); the
+    rays, the record and the saved file are those of seed=4, alone or batched."""
+    import numpy as np
+
+    from vrtorch.psf import psf_stacks
+
+    eye = Wavefront.from_zernike({(2, 0): 0.8, (3, 1): 0.2}, pupil_mm=5.0)
+    want = psf_stack(eye, [0.0], 1.0, rays=10_000, seed=4)
+    for seed in (4.0, np.int64(4)):
+        st = psf_stack(eye, [0.0], 1.0, rays=10_000, seed=seed)
+        (batched,) = psf_stacks([eye], [0.0], 1.0, rays=10_000, seed=seed)
+        for got in (st, batched):
+            assert torch.equal(got.psf, want.psf) and type(got.meta["seed"]) is int and got.meta == want.meta
+        assert PSFStack.load(st.save(tmp_path / "stack.npz")).meta["seed"] == 4
+
+
 def test_stratified_beats_random_sampling():
     eye = Wavefront.from_zernike({(2, 0): 0.8, (3, 1): 0.2, (4, 0): 0.1}, pupil_mm=5.0)
     ref = psf_stack(eye, [0.0], 1.0, rays=4_000_000, seed=99)

@@ -194,7 +194,7 @@ def psf_stack(optics, proximities, pixel_arcmin: float, *, accommodation: float 
                    display=display, oversample=oversample, chromatic_aberration=chromatic_aberration,
                    memory_limit_bytes=memory_limit_bytes, rays_at_px=rays_at_px)
     if job.mode == "rays":
-        return _finish(job, *_trace([job], seed, stiles_crawford, sampling)[0])
+        return _finish(job, *_trace([job], job.meta["seed"], stiles_crawford, sampling)[0])
     return _finish(job, *_compute(job, oversample))
 
 
@@ -277,7 +277,7 @@ def psf_stacks(optics, proximities, pixel_arcmin: float, **kwargs) -> list[PSFSt
             out[e] = _finish(job, *_compute(job, kwargs.get("oversample")))
     for members in groups.values():
         for chunk in _ray_chunks(members, jobs):
-            results = _trace([jobs[e] for e in chunk], kwargs.get("seed", 0),
+            results = _trace([jobs[e] for e in chunk], jobs[chunk[0]].meta["seed"],
                              kwargs.get("stiles_crawford", False), kwargs.get("sampling", "stratified"))
             for e, (spectral, energy) in zip(chunk, results):
                 out[e] = _finish(jobs[e], spectral, energy)
@@ -359,6 +359,7 @@ def _prepare(optics, proximities, pixel_arcmin: float, *, accommodation: float =
                           f"got {rays_at_px!r}")
     if as_integer(seed) is None or not 0 <= seed <= MAX_SEED:
         raise ArgumentError(f"seed: expected an integer in [0, 2^63 - 1], got {seed!r}")
+    seed = as_integer(seed)  # 31.0 or a numpy integer: the int the generator and the record take
     lam = torch.as_tensor(rendered_wavelengths_nm(channels, wavelengths_nm), dtype=dtype)
     weights = torch.as_tensor(channel_weights(channels, lam.numpy(), display), dtype=dtype,
                               device=device)  # (C, L)
