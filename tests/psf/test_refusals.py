@@ -337,9 +337,10 @@ def test_memory_estimate_at_exactly_the_limit_counts_dtype_and_apodisation():
 
 
 def test_memory_estimate_at_exactly_the_limit_counts_colour_channels():
-    """RGB over 16 wavelengths of 256 rays: the histograms and the three-channel output
-    are the peak (16 channels would be more): the exact estimate fits, a byte less does not."""
-    bytes_of, need = _exactly_at_the_limit(COMA, [0.0], 1.0, rays=16 * 256, channels="rgb")
+    """RGB over 16 wavelengths of 16 rays each (47 x 47 px): the histograms and the
+    three-channel output are the peak (16 channels would be more): the exact estimate
+    fits, a byte less does not."""
+    bytes_of, need = _exactly_at_the_limit(COMA, [0.0], 1.0, rays=16 * 16, channels="rgb")
     assert (need["channels"], need["wavelengths"]) == (3, 16)
     assert bytes_of(**need) < bytes_of(**{**need, "channels": 16})
 
