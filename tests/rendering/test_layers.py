@@ -136,6 +136,51 @@ def test_smoothing_a_short_or_narrow_image_keeps_its_shape_and_flat_colour():
         torch.testing.assert_close(_smooth(flat, 40), flat, rtol=1e-12, atol=0)
 
 
+@pytest.mark.parametrize("shape", [(1, 20, 120), (1, 120, 20)])
+def test_smoothing_keeps_four_coarse_pixels_across_a_short_or_narrow_image(shape):
+    # The grid coarser by radius / 4 is capped at a quarter of the image's height
+    # and width: 20 px across at radius 40 are smoothed as at radius 20 (by 5).
+    x = torch.rand(shape, generator=torch.Generator().manual_seed(6), dtype=torch.float64)
+    torch.testing.assert_close(_smooth(x, 40), _smooth(x, 20), rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_smoothing_an_image_four_coarse_pixels_across_is_the_full_blur(axis):
+    # At radius 40 the grid is coarser by 10: an image 40 px across (exactly four
+    # coarse pixels, the cap) is blurred along its other axis as a wide one is.
+    short = torch.zeros(1, 40, 240, dtype=torch.float64)
+    tall = torch.zeros(1, 200, 240, dtype=torch.float64)
+    short[0, :, 120] = tall[0, :, 120] = 1.0
+    if axis == 0:
+        short, tall = short.transpose(-2, -1), tall.transpose(-2, -1)
+    out_short, out_tall = _smooth(short, 40), _smooth(tall, 40)
+    if axis == 0:
+        out_short, out_tall = out_short.transpose(-2, -1), out_tall.transpose(-2, -1)
+    torch.testing.assert_close(out_short[0], out_tall[0, :40].expand(40, 240), rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_smoothing_keeps_a_line_in_place_where_the_coarse_grid_overhangs(axis):
+    # 249 px at radius 40 (a grid coarser by 10): the last coarse pixel holds 9 px,
+    # which must still count (dropping it would stretch the image by 249 / 240).
+    x = torch.zeros(1, 249, 249, dtype=torch.float64)
+    if axis == 1:
+        x[0, :, 200] = 1.0
+    else:
+        x[0, 200, :] = 1.0
+    centre, _, energy = line_spread(x, 40, axis)
+    assert abs(centre - 200) <= 40 // 8 and energy == pytest.approx(1.0, rel=1e-2)  # 249 / 250
+
+
+def test_smoothing_continues_the_image_past_its_border_as_its_edge_pixels():
+    # Fill colours near a crop's edge: what lies past it is taken to be its edge
+    # pixels (replicate), not a mirror image of the pixels inside.
+    g = torch.Generator().manual_seed(3)
+    x = torch.rand(2, 20, 24, generator=g, dtype=torch.float64)
+    wide = F.pad(x[None], (8, 8, 8, 8), mode="replicate")[0]
+    torch.testing.assert_close(_smooth(x, 4), _smooth(wide, 4)[:, 8:-8, 8:-8], rtol=1e-12, atol=1e-15)
+
+
 def test_smoothing_keeps_flat_colour_flat_and_blurs_a_step():
     flat = torch.full((2, 40, 50), 0.3, dtype=torch.float64)
     torch.testing.assert_close(_smooth(flat, 12), flat, rtol=1e-12, atol=0)
@@ -250,6 +295,38 @@ def test_occlusion_fill_behind_an_occluder_on_two_layers_goes_on_from_each_side(
     assert not cover_wall[48:, 28:36].any()
 
 
+def test_farthest_layer_however_faint_fills_all_it_hides_within_its_band():
+    # Nothing farther is visible (visible = the layer's own weight): behind the
+    # nearer layers it covers exactly what they hide, even where its own weight is
+    # a soft assignment's 1e-9.
+    H, W = 24, 40
+    weight = torch.zeros(H, W, dtype=torch.float64)
+    weight[:, :16] = 1e-9
+    hidden = 1 - weight
+    _, cover = occlusion_fill(torch.ones(1, H, W, dtype=torch.float64), weight, hidden, 6)
+    torch.testing.assert_close(cover[:, :22], torch.ones(H, 22, dtype=torch.float64), rtol=0, atol=1e-15)
+    assert not cover[:, 22:].any()
+
+
+def test_occlusion_fill_goes_on_wholly_behind_its_own_pixels():
+    # A layer at weight 0.5 under a nearer one (0.25) with a farther one showing
+    # (0.25): behind its own pixels it is not shared with the farther layer, it fills
+    # all the nearer one hides there with its own colour; beyond them, its share.
+    H, W = 24, 48
+    weight = torch.zeros(H, W, dtype=torch.float64)
+    weight[:, :24] = 0.5
+    hidden = torch.zeros(H, W, dtype=torch.float64)
+    hidden[:, 16:32] = 0.25
+    visible = 1 - hidden
+    colour = torch.rand(2, H, W, generator=torch.Generator().manual_seed(4), dtype=torch.float64)
+    premult, cover = occlusion_fill(colour, weight, hidden, 4, visible)
+    torch.testing.assert_close(cover[:, :24], (weight + hidden)[:, :24], rtol=0, atol=1e-15)
+    torch.testing.assert_close(premult[:, :, :24], (colour * (weight + hidden))[:, :, :24], rtol=1e-12, atol=0)
+    beyond = cover[:, 24:27]  # its share of what shows there, falling off away from it
+    assert bool((beyond < 0.25).all()) and bool((beyond > 0).all())
+    assert bool((beyond[:, 1:] < beyond[:, :-1]).all())
+
+
 @pytest.mark.parametrize("radius,scales", [(3, [4]), (4, [4]), (5, [8, 4]), (20, [32, 16, 8, 4])])
 def test_occlusion_fill_averages_at_4_8_16_px_up_to_the_band_coarse_to_fine(monkeypatch, radius, scales):
     used = []
@@ -277,3 +354,15 @@ def test_census_box_of_a_layer_in_the_first_row_and_column_only(soft):
     ks, pixels, boxes = layer_census(t, soft)
     assert ks == [0, 5] and pixels.tolist() == [[11.0, 1.0]]
     assert boxes[0, 1].tolist() == [0, 1, 0, 1] and boxes[0, 0].tolist() == [0, 3, 0, 4]
+
+
+@pytest.mark.parametrize("soft,value", [(True, 2.0), (False, 2.0), (False, 2.25)])
+def test_census_of_a_plane_on_one_layer_is_every_pixel_of_every_image(soft, value):
+    # A plane on a layer (hard: within half a spacing of it), as a training pair's:
+    # one layer, all H W pixels of each image, a box of the whole image, in t's dtype
+    # and shapes (B, 1) and (B, 1, 4), as for any other census.
+    t = torch.full((2, 1, 3, 5), value, dtype=torch.float64)
+    ks, pixels, boxes = layer_census(t, soft)
+    assert ks == [2]
+    assert pixels.dtype == torch.float64 and pixels.tolist() == [[15.0], [15.0]]
+    assert boxes.shape == (2, 1, 4) and boxes.tolist() == [[[0, 3, 0, 5]], [[0, 3, 0, 5]]]
