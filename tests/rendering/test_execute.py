@@ -133,3 +133,57 @@ def test_coarse_grid_fft_sizes_are_reported_for_crops_off_the_corner():
     for lr in report.layers:
         assert lr.path == "fft/2"
         assert lr.fft_shapes == [fft_shape(y1 - y0, x1 - x0, 32, 2) for y0, y1, x0, x1 in lr.boxes]
+
+
+def box_kernels(plan, radius):
+    """A (2 radius + 1)^2 box PSF (energy 1) for every layer, or radius[k] per layer."""
+    out = {}
+    for layer in plan.layers:
+        r = radius[layer.index] if isinstance(radius, dict) else radius
+        out[layer.index] = torch.full((3, 2 * r + 1, 2 * r + 1), 1 / (2 * r + 1) ** 2, dtype=torch.float64)
+    return out
+
+
+@pytest.mark.parametrize("radius", [1, 2, 3])
+def test_a_blurred_opaque_plane_in_front_of_another_leaves_no_pixel_uncovered(radius):
+    # Near over far, both blurred by the same box: where the near plane's blurred
+    # edge lets the far one show through, the far one has been filled behind it
+    # (its band: both radii), so the coverage is 1 at every pixel, to rounding.
+    img, depth = scene()
+    plan = plan_render(img, depth, EYE, fov_deg=FOV, quality="draft")
+    assert plan.occlusion == (True,) and len(plan.layers) == 3  # soft twins on each side
+    report = execute(plan, img, depth, box_kernels(plan, radius)).report
+    assert report.min_coverage == pytest.approx(1.0, rel=1e-12) and report.notes == []
+
+
+def test_a_blurred_layer_is_filled_its_own_radius_behind_every_sharp_nearer_slab(monkeypatch):
+    # Far plane (layer 0, right) blurred by a 9 x 9 box behind two sharp slabs: a
+    # mid plane (layer 2, left) and a near square (layer 4) straddling the two. The
+    # far layer's coverage, as convolved, is its own pixels grown by exactly its
+    # radius (4) behind both (nothing nearer is blurred), and the composite covers
+    # every pixel once.
+    H, W = 32, 48
+    img, _ = scene(H=H, W=W)
+    probe = plan_render(img, torch.ones(1, 1, H, W, dtype=torch.float64), EYE, fov_deg=FOV,
+                        quality="draft", layer_spacing=0.5, assignment="hard")
+    depth = torch.full((1, 1, H, W), 1 / probe.anchor, dtype=torch.float64)
+    depth[..., :24] = 1 / (probe.anchor + 2 * 0.5)
+    depth[..., 10:20, 18:30] = 1 / (probe.anchor + 4 * 0.5)
+    plan = plan_render(img, depth, EYE, fov_deg=FOV, quality="draft", layer_spacing=0.5, assignment="hard")
+    assert [layer.index for layer in plan.layers] == [0, 2, 4] and plan.occlusion == (True,)
+    jobs = []
+    real = execute_module.convolve_jobs
+    monkeypatch.setattr(execute_module, "convolve_jobs", lambda js, **kw: jobs.extend(js) or real(js, **kw))
+    result = execute(plan, img, depth, box_kernels(plan, {0: 4, 2: 0, 4: 0}))
+    assert result.report.min_coverage == pytest.approx(1.0, rel=1e-12)
+    far = [lr for lr in result.report.layers if lr.index == 0][0]
+    (job,) = [j for j in jobs if j.kernel.shape[-1] == 9]
+    (y0, y1, x0, x1), m = far.boxes[0], 4
+    cover = torch.zeros(H + 2 * m, W + 2 * m, dtype=torch.float64)
+    cover[y0:y1, x0:x1] = job.data[3]
+    own = torch.zeros(1, 1, H, W, dtype=torch.float64)
+    own[..., 24:] = 1.0
+    own[..., 10:20, 24:30] = 0.0
+    own = torch.nn.functional.pad(own, (m,) * 4, mode="reflect")  # as the depth map is padded
+    grown = torch.nn.functional.max_pool2d(own, 2 * m + 1, stride=1, padding=m)[0, 0]
+    torch.testing.assert_close(cover, grown, rtol=0, atol=0)

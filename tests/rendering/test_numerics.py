@@ -46,6 +46,18 @@ def test_uniform_image_at_the_float32_maximum_stays_finite():
     assert float(out.min()) >= FMAX32 * (1 - 4 * EPS32)
 
 
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_uniform_rgb_image_at_plus_or_minus_the_float32_maximum_stays_finite(sign):
+    """With a PSF per colour channel a flat image at +-max rounds a pixel a hair
+    past it (measured with this eye): held at +-max, never +-inf."""
+    img = torch.full((1, 3, 24, 24), sign * FMAX32)
+    depth = torch.full((1, 1, 24, 24), 0.5)
+    out = render(img, depth, Wavefront.from_refraction(-1.0, pupil_mm=3.0), fov_deg=4.0,
+                 quality="draft").image
+    assert bool(torch.isfinite(out).all())
+    assert float(out.abs().min()) >= FMAX32 * (1 - 4 * EPS32)
+
+
 @pytest.mark.parametrize("scale", [2.0 ** 100, FMAX32 / 4, 2.0 ** -120])
 def test_reference_render_has_the_same_guard(scale):
     """render_reference (the slow truth) overflowed in its FFT sums near the float32
@@ -137,6 +149,18 @@ def test_negative_lobes_are_measured_and_clamped():
     assert -64 * EPS32 * 1e6 <= lobe < 0
     assert float(result.image.min()) == 0.0
     assert float(result.image.sum()) == pytest.approx(1e6, rel=1e-5)
+
+
+@pytest.mark.parametrize("gain", [2.0 ** 100, 2.0 ** -100])
+def test_negative_lobe_scales_with_a_power_of_two_gain(gain):
+    """The lobe is reported in image units: rendered at a power-of-two scale (the
+    guard), the image's lobe is exactly the gain times the unscaled one."""
+    img = torch.zeros(1, 1, 40, 40)
+    img[..., 20, 20] = 1.5  # peak in [1, 2): rendered unscaled, the same work image
+    img[..., 5:10, 5:30] = 1.0
+    depth = torch.full_like(img, math.inf)
+    lobe = render(img, depth, EYE, **KW).report.negative_lobe
+    assert lobe < 0 and render(img * gain, depth, EYE, **KW).report.negative_lobe == gain * lobe
 
 
 def test_negative_input_is_not_clamped():
