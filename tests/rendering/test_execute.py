@@ -187,3 +187,29 @@ def test_a_blurred_layer_is_filled_its_own_radius_behind_every_sharp_nearer_slab
     own = torch.nn.functional.pad(own, (m,) * 4, mode="reflect")  # as the depth map is padded
     grown = torch.nn.functional.max_pool2d(own, 2 * m + 1, stride=1, padding=m)[0, 0]
     torch.testing.assert_close(cover, grown, rtol=0, atol=0)
+
+
+def test_a_slab_halfway_between_two_layers_splits_its_fill_evenly_between_them(monkeypatch):
+    # A wall (layer 0, top) and a table halfway between layers 2 and 3 (bottom), both
+    # behind a near strip (layer 4) down the middle. The table is filled behind the
+    # strip with its share of what shows there (less than all near the wall), and
+    # every part of it, its fill too, lies halfway: its twins' coverages are equal.
+    H, W = 48, 48
+    img, _ = scene(H=H, W=W)
+    probe = plan_render(img, torch.ones(1, 1, H, W, dtype=torch.float64), EYE, fov_deg=FOV,
+                        quality="draft", layer_spacing=0.5)
+    depth = torch.full((1, 1, H, W), 1 / probe.anchor, dtype=torch.float64)
+    depth[..., 24:, :] = 1 / (probe.anchor + 2.5 * 0.5)
+    depth[..., 18:30] = 1 / (probe.anchor + 4 * 0.5)
+    plan = plan_render(img, depth, EYE, fov_deg=FOV, quality="draft", layer_spacing=0.5)
+    assert [layer.index for layer in plan.layers] == [0, 2, 3, 4] and plan.occlusion == (True,)
+    jobs = []
+    real = execute_module.convolve_jobs
+    monkeypatch.setattr(execute_module, "convolve_jobs", lambda js, **kw: jobs.extend(js) or real(js, **kw))
+    execute(plan, img, depth, box_kernels(plan, 3))
+    (lower,), (upper,) = ([j for j in jobs if j.kernel_id == k] for k in (2, 3))
+    assert lower.data.shape == upper.data.shape
+    cover = lower.data[3] + upper.data[3]
+    partial = (cover > 0.05) & (cover < 0.95)
+    assert bool(partial.any())  # the table's share behind the strip, near the wall
+    torch.testing.assert_close(upper.data[3], lower.data[3], rtol=1e-6, atol=1e-12)

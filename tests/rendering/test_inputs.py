@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from vrtorch import ArgumentError, ShapeError
-from vrtorch.rendering.inputs import (check_inputs, check_settings, proximity_map, unscale,
-                                      work_scale)
+from vrtorch.rendering.inputs import (check_inputs, check_settings, pixel_arcmin_for, proximity_map,
+                                      unscale, work_scale)
 
 
 def test_proximity_is_one_over_the_distance_and_the_sky_is_zero():
@@ -25,6 +25,18 @@ def test_a_depth_whose_proximity_overflows_is_counted_and_located(dtype, tiny):
     depth = torch.ones(1, 1, 2, 2, dtype=dtype)
     depth[0, 0, 1, 0] = -math.inf
     with pytest.raises(ArgumentError, match="got 1 pixels"):
+        proximity_map(depth)
+
+
+@pytest.mark.parametrize("dtype,smallest", [(torch.float32, "2.94e-39"), (torch.float64, "5.56e-309")])
+def test_a_negative_zero_depth_is_refused_and_the_message_names_the_smallest_depth(dtype, smallest):
+    # -0.0 is not > 0 (its 1/z is -inf), even among finite proximities elsewhere.
+    depth = torch.ones(1, 1, 2, 3, dtype=dtype)
+    depth[0, 0, 1, 2] = -0.0
+    with pytest.raises(ArgumentError, match=rf"^depth_m: expected depths > 0 m \(inf for sky\), got 1 pixels "
+                                            rf"that are zero, negative, NaN or below {smallest} m "
+                                            rf"\(where 1/z overflows {str(dtype)[6:]}; first at image 0, row 1, "
+                                            rf"column 2: -0\)$"):
         proximity_map(depth)
 
 
@@ -52,6 +64,15 @@ def test_settings_ranges():
                       (("draft", "soft", 30.5), "accommodation"), (("draft", "soft", -0.1), "accommodation")):
         with pytest.raises(ArgumentError, match=f"^{word}: "):
             check_settings(*bad)
+    with pytest.raises(ArgumentError, match=r"^accommodation: expected a value in \[0, 30\] D, got 30\.5$"):
+        check_settings("draft", "soft", 30.5)
+
+
+def test_the_field_of_view_is_refused_outside_0_to_179_degrees():
+    assert pixel_arcmin_for(179.0, 100) > 0
+    for bad in (0.0, 179.5):
+        with pytest.raises(ArgumentError, match=rf"^fov_deg: expected a value in \(0, 179\] degrees, got {bad}$"):
+            pixel_arcmin_for(bad, 100)
 
 
 def test_inputs_are_checked_for_shape_dtype_device_and_finite_values():
@@ -64,10 +85,13 @@ def test_inputs_are_checked_for_shape_dtype_device_and_finite_values():
         check_inputs(image, depth.numpy())
     with pytest.raises(ShapeError, match="depth_m"):
         check_inputs(image, torch.ones(2, 2, 4, 5))
-    with pytest.raises(ShapeError, match="C, H, W >= 1"):
-        check_inputs(torch.zeros(2, 3, 0, 5), torch.ones(2, 1, 0, 5))
+    for shape in ((2, 3, 0, 5), (2, 0, 4, 5), (2, 3, 4, 0)):  # no rows, no channels, no columns
+        with pytest.raises(ShapeError, match="C, H, W >= 1"):
+            check_inputs(torch.zeros(shape), torch.ones(2, 1, *shape[2:]))
     with pytest.raises(ArgumentError, match="^depth_m: expected float32 or float64"):
         check_inputs(image, depth.half())
+    with pytest.raises(ArgumentError, match=r"^image: expected float32 or float64 .*, got torch\.uint8$"):
+        check_inputs(image.to(torch.uint8), depth)
     bad = image.clone()
     bad[1, 2, 3, 4] = math.nan
     bad[1, 2, 3, 3] = math.inf
