@@ -15,12 +15,14 @@ def test_without_chromatic_aberration_one_group_of_weight_one():
     eye = Wavefront.from_zernike({(2, 0): 0.5}, pupil_mm=4.0, wavelength_nm=600.0)
     weights, chroma = spectral_groups(eye, "rgb", False, 3, torch.float32)
     assert torch.equal(weights, torch.ones(3, 1)) and torch.equal(chroma, torch.zeros(1, dtype=torch.float64))
+    weights, chroma = spectral_groups(eye, "rgb", False, 3, torch.float64)
+    assert weights.dtype == torch.float64 and chroma.dtype == torch.float64  # the weights in the given dtype
 
 
 def test_mono_is_555nm_and_rgb_the_16_display_groups_each_with_its_chromatic_shift():
     eye = Wavefront.from_zernike({(2, 0): 0.5}, pupil_mm=4.0, wavelength_nm=600.0)
     weights, chroma = spectral_groups(eye, "mono", True, 2, torch.float64)
-    assert torch.equal(weights, torch.ones(2, 1, dtype=torch.float64))
+    assert torch.equal(weights, torch.ones(2, 1, dtype=torch.float64)) and weights.dtype == torch.float64
     assert chroma.shape == (1,) and float(chroma[0]) == pytest.approx(lca_diopters(555.0) - lca_diopters(600.0))
     assert float(chroma[0]) < 0  # shorter than the reference wavelength: more myopic
     weights, chroma = spectral_groups(eye, "rgb", True, 3, torch.float32)
@@ -51,6 +53,27 @@ def test_rays_carry_the_defocus_slope_and_the_stiles_crawford_weight():
     assert not torch.equal(other.x, rays.x)
     # The two replicates are independent sets, not one set twice.
     assert not torch.equal(rays.x[0], rays.x[1])
+
+
+def test_a_float32_eyes_rays_are_traced_in_float64():
+    # Rays are float64 on the CPU whatever the eye's dtype: its (float32) coefficient,
+    # exactly, in the closed-form slope 4 sqrt(3) c x / R^2.
+    c, R = 0.3, 2.0
+    eye = Wavefront.from_zernike({(2, 0): c}, pupil_mm=2 * R).to(dtype=torch.float32)
+    rays = pupil_rays(eye, samples=400, replicates=2, channels="mono", chromatic=False, C=1, seed=3,
+                      stiles_crawford=False, dtype=torch.float32)
+    c32 = float(torch.tensor(c, dtype=torch.float32))
+    assert rays.gx.dtype == torch.float64 and rays.gy.dtype == torch.float64
+    torch.testing.assert_close(rays.gx, 4 * math.sqrt(3) * c32 * rays.x / R ** 2, rtol=1e-12, atol=1e-15)
+    torch.testing.assert_close(rays.gy, 4 * math.sqrt(3) * c32 * rays.y / R ** 2, rtol=1e-12, atol=1e-15)
+
+
+def test_samples_split_into_whole_sets_before_rounding_to_a_square():
+    # 13 rays in 2 sets: 6 each (not 6.5), whose nearest square is 4 (6.5's is 9).
+    eye = Wavefront.from_zernike({(2, 0): 0.5}, pupil_mm=4.0)
+    rays = pupil_rays(eye, samples=13, replicates=2, channels="mono", chromatic=False, C=1, seed=0,
+                      stiles_crawford=False, dtype=torch.float64)
+    assert (rays.replicates, rays.per_set) == (2, 4)
 
 
 def test_rgb_rays_split_into_16_groups_and_the_eyes_own_pupil():
