@@ -189,6 +189,14 @@ def test_layer_sizes_and_reasons():
     assert hand_plan().border == "reflect" and hand_plan(shape=(2, 3, 5, 50)).border == "replicate"
 
 
+def test_each_slice_is_counted_with_the_rays_its_psf_window_needs():
+    # At rays_at_px = 11 the slices' windows (their PSF sizes 1, 5, 11 px) part: 1 px and
+    # 5 px need 62,500 / 121 and 62,500 x 25 / 121 = 12,913 rays (the halvings 7,744 and
+    # 15,625 keep that density), 11 px all 62,500.
+    per_slice = SimpleNamespace(**{**vars(hand_plan().psf_request), "rays_at_px": 11})
+    assert plan_counts(hand_plan(psf_request=per_slice))["rays"] == 7_744 + 15_625 + 62_500
+
+
 def test_cost_counts_and_peak_memory_of_a_plan_worked_out_by_hand():
     plan = hand_plan()
     # Crops (padded coordinates): image 0 copy 10 x 20, direct 19 x 24, FFT 15 x 15 (20 x 20);
