@@ -7,7 +7,7 @@ import torch
 
 from vrtorch import Wavefront, plan_render, psf_stack, render
 from vrtorch.rendering.inputs import pixel_arcmin_for
-from vrtorch.rendering.pipeline import plan_psfs
+from vrtorch.rendering.pipeline import plan_psfs, render_plan
 from vrtorch.rendering.settings import DEFAULT_MEMORY_BYTES, QUALITY
 from vrtorch.rendering.warp import WarpReport
 
@@ -90,6 +90,20 @@ def test_psf_time_is_shared_by_the_images_and_the_total_runs_from_the_call(monke
     # One optics: the call 15, PSFs 16-17, total at 18.
     report = render(img, depth, EYE, fov_deg=FOV, quality="draft").report
     assert (report.psf_seconds, report.total_seconds) == (1.0, 3.0)
+
+
+def test_a_reference_render_reports_its_time_from_the_call(monkeypatch):
+    ticks = iter(range(10, 100))
+    clock = SimpleNamespace(perf_counter=lambda: float(next(ticks)))
+    for name in ("pipeline", "warp"):
+        monkeypatch.setattr(importlib.import_module(f"vrtorch.rendering.{name}"), "time", clock)
+    img, depth = scene(B=2, H=8, W=10)
+    # Clock reads: the call 10, then each image's end: 11, 12 (the warp reads no start of its own).
+    reports = render(img, depth, [EYE, EYE], fov_deg=FOV, quality="reference").report
+    assert [r.total_seconds for r in reports] == [1.0, 2.0]
+    # A caller that planned already and started at 5: the end at 13.
+    plan = plan_render(img[:1], depth[:1], EYE, fov_deg=FOV, quality="reference")
+    assert render_plan(plan, img[:1], depth[:1], EYE, t_start=5.0).report.total_seconds == 8.0
 
 
 def test_one_ray_seed_for_the_batch_drawn_from_the_generator():

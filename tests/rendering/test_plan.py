@@ -182,6 +182,12 @@ def test_exact_plan_with_rgb_psfs_and_jumps_everywhere_prints_no_skipped_work():
     assert len(lines) == 7 and lines[6].startswith("estimate: ")
 
 
+def test_plan_prints_the_window_its_slices_rays_are_scaled_from():
+    per_slice = SimpleNamespace(**{**vars(hand_plan().psf_request), "rays_at_px": 127})
+    assert "PSFs: 3 slices, rays, rgb, 62500 rays at 127 px, crop 0.995, key 0123456789ab" in \
+        str(hand_plan(psf_request=per_slice)).splitlines()
+
+
 def test_layer_sizes_and_reasons():
     wide = LayerPlan(4, 1.0, 1.0, (0,), ((0, 1, 0, 1),), 70, "fft/4")
     assert wide.psf_size == 141 and wide.why == "radius 70 px: FFT on a 4x coarser grid"

@@ -251,11 +251,12 @@ def test_noise_is_honest_and_results_are_deterministic_for_a_seed():
     assert a.samples == 1024 and a.replicates == 4
 
 
-def test_float32_close_to_float64():
+@pytest.mark.parametrize("C", [1, 3])  # mono, and rgb: 16 wavelength groups weighted in float32
+def test_float32_close_to_float64(C):
     eye = coma_eye()
     kw = dict(fov_deg=FOV, width=W, height=H, accommodation=0.5, samples=256, seed=3)
-    a = render_planes_reference([Plane(1.0, texture())], eye, **kw)
-    b = render_planes_reference([Plane(1.0, texture(dtype=torch.float32))], eye, **kw)
+    a = render_planes_reference([Plane(1.0, texture(C))], eye, **kw)
+    b = render_planes_reference([Plane(1.0, texture(C, dtype=torch.float32))], eye, **kw)
     assert b.image.dtype == torch.float32
     assert float((a.image - b.image.double()).abs().max()) < 1e-4
 
