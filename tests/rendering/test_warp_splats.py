@@ -5,7 +5,7 @@ import math
 
 import torch
 
-from vrtorch.rendering.warp import _accumulate, _background, _nearest, _splats
+from vrtorch.rendering.warp import PEELS, _accumulate, _background, _nearest, _splats, _views
 
 M, H, W = 1, 3, 4
 WP = W + 2 * M  # padded frame width
@@ -76,3 +76,38 @@ def test_the_pushed_colour_is_the_mean_of_the_farthest_neighbours():
     # The centre sees far content above (0.5) and below (0.55, within 0.1 of it): their mean.
     assert float(bg_c[0, 1, 1]) == 3.0 and float(bg_p[1, 1]) == 0.5 and bool(changed[1, 1])
     assert math.isclose(float(bg_c[0, 1, 0]), 3.0) and float(bg_p[1, 0]) == 0.5  # sees the same two
+
+
+def view_of_a_row(prox, shift, fill_src=(), fill_prox=(), fill_colour=None):
+    """One ray's view of a 1 x 6 row (no border) whose pixel j has colour j and
+    proximity ``prox[j]``, each moved ``shift(prox)`` columns: (6,) colours."""
+    colour = torch.arange(6, dtype=torch.float64)[:, None]
+    prox = torch.tensor(prox, dtype=torch.float64)
+
+    def move(q):
+        return shift(q)[None], torch.zeros_like(q)[None]
+
+    fill_colour = torch.zeros(0, 1, dtype=torch.float64) if fill_colour is None else fill_colour
+    out = _views(colour, prox, fill_colour, torch.tensor(fill_prox, dtype=torch.float64),
+                 torch.tensor(fill_src, dtype=torch.long), move, 0.1, 0, 1, 6, 6)
+    return out[0, :, 0]
+
+
+def test_six_half_covering_surfaces_on_a_pixel_peel_near_over_far_the_last_peel_taking_the_rest():
+    # Pixel j (proximity j + 1) moves by 0.5 - j px: all six land at 0.5, half on pixels
+    # 0 and 1 each. Near over far: 5 (1/2), 4 (1/4), 3 (1/8); the last of the 4 peels
+    # takes the three left together (their cover 1.5 clamped to 1): (0 + 1 + 2) / 3 x 1/8.
+    assert PEELS == 4
+    view = view_of_a_row([1.0, 2.0, 3.0, 4.0, 5.0, 6.0], lambda q: 1.5 - q)
+    want = 5 / 2 + 4 / 4 + 3 / 8 + (0 + 1 + 2) / 3 / 8
+    torch.testing.assert_close(view[:2], torch.full((2,), want, dtype=torch.float64), rtol=1e-14, atol=0)
+
+
+def test_a_half_covered_pixel_with_nothing_behind_nor_filled_is_its_surface_renormalised():
+    # Pixel j moves by 0.5 j px (proximity j + 1): pixel 1 lands at 1.5, half on frame
+    # pixels 1 and 2; nothing lies behind it. A pushed background pixel (at 0.5 D, moved
+    # -0.25 px) lands on pixel 0 only, which pixel 0 covers already. Pixel 1 is then pixel
+    # 1's colour alone, renormalised (not darkened by the half that nothing covers).
+    view = view_of_a_row([1.0, 2.0, 3.0, 4.0, 5.0, 6.0], lambda q: 0.5 * (q - 1),
+                         fill_src=[0], fill_prox=[0.5], fill_colour=torch.tensor([[7.0]], dtype=torch.float64))
+    assert view[0] == 0.0 and view[1] == 1.0
