@@ -1,8 +1,10 @@
 """A reference (warp) plan's printed summary, estimate and report, against
 numbers worked out by hand; its largest move and hole-fill reach against the
 defocus disk of a perfect eye."""
+import importlib
 import math
 from dataclasses import replace
+from types import SimpleNamespace
 
 import pytest
 import torch
@@ -88,3 +90,29 @@ def test_render_warp_defaults_and_arguments_reach_the_plan():
             given.pupil_mm) == (64, 2, 3, 1 << 20, 0.5, 3.0)
     assert plan_warp(img, depth, eye, fov_deg=2.0, samples=64, replicates=2, seed=3, accommodation=0.5,
                      pupil_mm=3.0, memory_bytes=1 << 20) == given
+
+
+def test_render_warp_traces_the_pupil_it_was_given_and_times_from_the_call(monkeypatch):
+    eye = Wavefront.from_zernike({(2, 0): 0.2}, pupil_mm=4.0)
+    img = torch.rand(1, 1, 6, 8, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    depth = torch.full((1, 1, 6, 8), 1.0, dtype=torch.float64)
+    depth[..., 4:] = 0.25
+    kw = dict(fov_deg=2.0, samples=64, replicates=2)
+    # pupil_mm=3 is the eye rescaled to 3 mm: the same rays, the same image.
+    assert torch.equal(render_warp(img, depth, eye, pupil_mm=3.0, **kw).image,
+                       render_warp(img, depth, eye.rescale(3.0), **kw).image)
+    ticks = iter([10.0, 20.0, 40.0])  # the call, then the end (or a start of its own, then the end)
+    monkeypatch.setattr(importlib.import_module("vrtorch.rendering.warp"), "time",
+                        SimpleNamespace(perf_counter=lambda: next(ticks)))
+    assert render_warp(img, depth, eye, **kw).report.total_seconds == 10.0
+
+
+def test_a_float32_rgb_warp_weighs_its_wavelength_groups_in_float32():
+    eye = Wavefront.from_zernike({(2, 0): 0.2}, pupil_mm=4.0)
+    img = torch.rand(1, 3, 6, 8, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    depth = torch.full((1, 1, 6, 8), 1.0, dtype=torch.float64)
+    kw = dict(fov_deg=2.0, samples=64, replicates=2)
+    a = render_warp(img, depth, eye, **kw)
+    b = render_warp(img.float(), depth, eye, **kw)
+    assert a.report.plan.channels == "rgb" and b.image.dtype == torch.float32
+    assert float((a.image - b.image.double()).abs().max()) < 1e-5
