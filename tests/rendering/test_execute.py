@@ -213,3 +213,32 @@ def test_a_slab_halfway_between_two_layers_splits_its_fill_evenly_between_them(m
     partial = (cover > 0.05) & (cover < 0.95)
     assert bool(partial.any())  # the table's share behind the strip, near the wall
     torch.testing.assert_close(upper.data[3], lower.data[3], rtol=1e-6, atol=1e-12)
+
+
+def test_the_farthest_slab_fills_all_it_hides_behind_a_wide_strip(monkeypatch):
+    # A wall (layer 0, top), a table (layer 2, bottom) and a sharp strip (layer 4) 64 px
+    # wide in front of both, wider than the occlusion zone (which fades in its middle).
+    # Nothing lies beyond the wall: its coverage, as convolved, is its own pixels grown
+    # by its band (its radius 4 plus the table's 4) behind the table and the strip alike.
+    H, W, m = 48, 96, 4
+    img, _ = scene(H=H, W=W)
+    probe = plan_render(img, torch.ones(1, 1, H, W, dtype=torch.float64), EYE, fov_deg=FOV,
+                        quality="draft", layer_spacing=0.5, assignment="hard")
+    depth = torch.full((1, 1, H, W), 1 / probe.anchor, dtype=torch.float64)
+    depth[..., 24:, :] = 1 / (probe.anchor + 2 * 0.5)
+    depth[..., 16:80] = 1 / (probe.anchor + 4 * 0.5)
+    plan = plan_render(img, depth, EYE, fov_deg=FOV, quality="draft", layer_spacing=0.5, assignment="hard")
+    assert [layer.index for layer in plan.layers] == [0, 2, 4] and plan.occlusion == (True,)
+    jobs = []
+    real = execute_module.convolve_jobs
+    monkeypatch.setattr(execute_module, "convolve_jobs", lambda js, **kw: jobs.extend(js) or real(js, **kw))
+    report = execute(plan, img, depth, box_kernels(plan, {0: m, 2: m, 4: 0})).report
+    (job,) = [j for j in jobs if j.kernel_id == 0]
+    (y0, y1, x0, x1), = [lr for lr in report.layers if lr.index == 0][0].boxes
+    cover = torch.zeros(H + 2 * m, W + 2 * m, dtype=torch.float64)
+    cover[y0:y1, x0:x1] = job.data[3]
+    own = torch.zeros(1, 1, H, W, dtype=torch.float64)
+    own[..., :24, :16] = own[..., :24, 80:] = 1.0
+    own = torch.nn.functional.pad(own, (m,) * 4, mode="reflect")
+    grown = torch.nn.functional.max_pool2d(own, 4 * m + 1, stride=1, padding=2 * m)[0, 0]
+    torch.testing.assert_close(cover, grown, rtol=0, atol=0)
