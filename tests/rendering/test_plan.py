@@ -182,11 +182,25 @@ def test_exact_plan_with_rgb_psfs_and_jumps_everywhere_prints_no_skipped_work():
     assert len(lines) == 7 and lines[6].startswith("estimate: ")
 
 
+def test_plan_prints_the_window_its_slices_rays_are_scaled_from():
+    per_slice = SimpleNamespace(**{**vars(hand_plan().psf_request), "rays_at_px": 127})
+    assert "PSFs: 3 slices, rays, rgb, 62500 rays at 127 px, crop 0.995, key 0123456789ab" in \
+        str(hand_plan(psf_request=per_slice)).splitlines()
+
+
 def test_layer_sizes_and_reasons():
     wide = LayerPlan(4, 1.0, 1.0, (0,), ((0, 1, 0, 1),), 70, "fft/4")
     assert wide.psf_size == 141 and wide.why == "radius 70 px: FFT on a 4x coarser grid"
     # A margin as wide as the image cannot be reflected: replicated instead.
     assert hand_plan().border == "reflect" and hand_plan(shape=(2, 3, 5, 50)).border == "replicate"
+
+
+def test_each_slice_is_counted_with_the_rays_its_psf_window_needs():
+    # At rays_at_px = 11 the slices' windows (their PSF sizes 1, 5, 11 px) part: 1 px and
+    # 5 px need 62,500 / 121 and 62,500 x 25 / 121 = 12,913 rays (the halvings 7,744 and
+    # 15,625 keep that density), 11 px all 62,500.
+    per_slice = SimpleNamespace(**{**vars(hand_plan().psf_request), "rays_at_px": 11})
+    assert plan_counts(hand_plan(psf_request=per_slice))["rays"] == 7_744 + 15_625 + 62_500
 
 
 def test_cost_counts_and_peak_memory_of_a_plan_worked_out_by_hand():
