@@ -197,18 +197,22 @@ def _tiled(t: Tensor, ch: int) -> Tensor:
     return t.expand(ch, *t.shape[1:]) if t.shape[0] == 1 else t.repeat(ch // t.shape[0], *[1] * (t.ndim - 1))
 
 
-def _convolve_spectra(batch: Tensor, kernels: Tensor, n1: int, n2: int) -> Tensor:
+def _convolve_spectra(batch: Tensor, kernels: list[Tensor], n1: int, n2: int) -> Tensor:
     """``irfft2(rfft2(batch) * kernels)`` for (N, n1, n2) channels and their
-    (N, n1, n2 // 2 + 1) kernel spectra. On the CPU one channel at a time, from
-    a fresh copy: MKL's batched FFTs vectorise across the batch, and a product
-    vectorises by position, so a channel's result would change in its last
-    bits with what shares its chunk, and a render would differ alone and
-    batched (tests/rendering/test_convolve.py). One at a time costs the same
-    for large FFTs."""
+    kernel spectra, one (ch, n1, n2 // 2 + 1) tensor per job in batch order.
+    On the CPU one channel at a time: MKL's batched FFTs vectorise across the
+    batch, and a product vectorises by position, so a channel's result would
+    change in its last bits with what shares its chunk, and a render would
+    differ alone and batched (tests/rendering/test_convolve.py). One at a time
+    costs the same for large FFTs; every channel starts 64-byte aligned (n1
+    and n2 are multiples of 4), and each result is written in place."""
     if batch.device.type != "cpu":
-        return torch.fft.irfft2(torch.fft.rfft2(batch) * kernels, s=(n1, n2))
-    return torch.cat([torch.fft.irfft2(torch.fft.rfft2(x.clone()) * k, s=(n1, n2))
-                      for x, k in zip(batch.split(1), kernels.split(1))])
+        return torch.fft.irfft2(torch.fft.rfft2(batch) * torch.cat(kernels), s=(n1, n2))
+    out = torch.empty_like(batch)
+    per_channel = [k for spectra in kernels for k in spectra.split(1)]
+    for i, k in enumerate(per_channel):
+        torch.fft.irfft2(torch.fft.rfft2(batch[i:i + 1]) * k, s=(n1, n2), out=out[i:i + 1])
+    return out
 
 
 def _kernel_spectrum(kernel: Tensor, n1: int, n2: int) -> Tensor:
@@ -236,7 +240,7 @@ def _fft_chunk(chunk: list[ConvJob], n1: int, n2: int, spectra: dict) -> None:
             spectra[job.kernel_id] = _kernel_spectrum(job.kernel, n1, n2)
         kernels.append(_tiled(spectra[job.kernel_id], ch))
         row += ch
-    out = _convolve_spectra(batch, torch.cat(kernels), n1, n2)
+    out = _convolve_spectra(batch, kernels, n1, n2)
     elapsed = time.perf_counter() - t0
     area = sum(s[0] * s[1] * s[2] for s in sizes)
     row = 0
