@@ -90,30 +90,16 @@ class MonomialGradient:
         if N > MAX_ORDER:
             raise OpticsError(f"coefficients: order {N} above MAX_ORDER {MAX_ORDER} (use zernike_sum)")
         self.order = N
-        self.terms = _monomials(max(N - 1, 0))  # x^a y^b of the gradient
         c = coefficients.to(torch.float64)
         mono = c @ zernike_to_monomials(N).to(c.device)  # (P,) coefficients of x^a y^b in W
-        row = {key: i for i, key in enumerate(self.terms)}
-        # d/dx x^a y^b = a x^(a-1) y^b, d/dy = b x^a y^(b-1); the constant drops out.
-        parts = [[], []]
-        for i, (a, b) in enumerate(_monomials(N)):
-            for axis, (power, key) in enumerate(((a, (a - 1, b)), (b, (a, b - 1)))):
-                if power:
-                    parts[axis].append((row[key], i, power))
-        matrix = torch.zeros(2, len(self.terms), dtype=torch.float64, device=c.device)
-        for axis, entries in enumerate(parts):
-            if entries:
-                rows, cols, exponents = (list(t) for t in zip(*entries))
-                matrix = matrix.index_put(
-                    (torch.full((len(rows),), axis, device=c.device), torch.tensor(rows, device=c.device)),
-                    mono[cols] * torch.tensor(exponents, dtype=torch.float64, device=c.device),
-                    accumulate=True)
-        # The same coefficients on a grid: grid[axis, a, b] multiplies x^a y^b.
+        a, b = torch.tensor(_monomials(N), device=c.device).reshape(-1, 2).T
+        # d/dx x^a y^b = a x^(a-1) y^b, d/dy = b x^a y^(b-1) (the constant drops out),
+        # on a grid: grid[axis, i, j] multiplies x^i y^j.
         d = max(N - 1, 0)
-        a_idx = torch.tensor([a for a, _ in self.terms], device=c.device)
-        b_idx = torch.tensor([b for _, b in self.terms], device=c.device)
-        self.grid = torch.zeros(2, d + 1, d + 1, dtype=torch.float64, device=c.device).index_put(
-            (torch.arange(2, device=c.device)[:, None], a_idx[None, :], b_idx[None, :]), matrix)
+        dx, dy = a > 0, b > 0
+        grid = torch.zeros(2, d + 1, d + 1, dtype=torch.float64, device=c.device)
+        grid = grid.index_put((torch.zeros_like(a[dx]), a[dx] - 1, b[dx]), mono[dx] * a[dx])
+        self.grid = grid.index_put((torch.ones_like(b[dy]), a[dy], b[dy] - 1), mono[dy] * b[dy])
 
     def __call__(self, x: Tensor, y: Tensor) -> tuple[Tensor, Tensor]:
         x, y = torch.broadcast_tensors(x.to(torch.float64), y.to(torch.float64))
