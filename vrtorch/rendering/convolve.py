@@ -25,19 +25,18 @@ DELTA_TOL = 1e-7  # a PSF with this much energy off-centre or less is a copy
 
 def direct_max_kernel(dtype: torch.dtype) -> int:
     """Widest kernel applied directly rather than by FFT. float32 depthwise
-    convolutions run in oneDNN (channels-last): a 7x7 kernel over a 512x512
-    window costs about one FFT pair of it. float64 falls back to a generic
-    path some 20x slower from 5x5 on (scripts/bench_scaling.py), so only 3x3
-    goes direct there."""
+    convolutions run in oneDNN (channels-last): 3.6 ms for a 7x7 kernel over
+    3 x 512x512, about what its FFTs cost. float64 falls back to a generic
+    path: 3.5 ms at 3x3 but 73 ms at 5x5 (1 thread), so only 3x3 goes direct."""
     return 3 if dtype == torch.float64 else 7
 
 
 def fast_size(n: int) -> int:
     """Smallest m >= n that is a multiple of 4 with no prime factor above 7.
-    Real FFTs of lengths that are odd or
-    twice an odd number cost up to twice as much (525 = 3 x 5^2 x 7 against
-    540): summed over sizes 40..1100, multiples of 4 take 13% less time than
-    plain 7-smooth sizes, and none is 10% slower (torch's MKL FFT, 1 thread)."""
+    Real FFTs of odd lengths or twice odd ones cost up to twice as much (525
+    = 3 x 5^2 x 7 against 540): summed over sizes 40..1100, multiples of 4
+    take 13% less time than plain 7-smooth sizes, and none is 10% slower
+    (torch's MKL FFT, 1 thread)."""
     m = max(4, n + -n % 4)
     while True:
         k = m
