@@ -204,14 +204,13 @@ def _convolve_spectra(batch: Tensor, kernels: list[Tensor], n1: int, n2: int) ->
     change in its last bits with what shares its chunk, and a render would
     differ alone and batched (tests/rendering/test_convolve.py). One at a time
     costs the same for large FFTs; every channel starts 64-byte aligned (n1
-    and n2 are multiples of 4), and each result is written in place."""
+    and n2 are multiples of 4). (Not written in place with ``out=``: that
+    does not support autograd.)"""
     if batch.device.type != "cpu":
         return torch.fft.irfft2(torch.fft.rfft2(batch) * torch.cat(kernels), s=(n1, n2))
-    out = torch.empty_like(batch)
     per_channel = [k for spectra in kernels for k in spectra.split(1)]
-    for i, k in enumerate(per_channel):
-        torch.fft.irfft2(torch.fft.rfft2(batch[i:i + 1]) * k, s=(n1, n2), out=out[i:i + 1])
-    return out
+    return torch.cat([torch.fft.irfft2(torch.fft.rfft2(x) * k, s=(n1, n2))
+                      for x, k in zip(batch.split(1), per_channel)])
 
 
 def _kernel_spectrum(kernel: Tensor, n1: int, n2: int) -> Tensor:
