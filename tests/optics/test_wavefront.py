@@ -78,14 +78,24 @@ def test_rescale_keeps_the_dtype_and_is_differentiable():
                                     (c.clone().requires_grad_(True),))
 
 
-def test_rescale_above_max_order_projects_and_matches_the_closed_form():
-    """Order 12 (above MAX_ORDER): c_4^0' = e^4 c_4^0 and c_2^0' as in PHYSICS.md."""
-    w = Wavefront.from_zernike({(2, 0): 0.5, (4, 0): 0.2, (12, 0): 0.0}, pupil_mm=6.0)
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_rescale_above_max_order_projects_and_matches_the_closed_form(dtype):
+    """Order 12 (above MAX_ORDER): c_4^0' = e^4 c_4^0 and c_2^0' as in PHYSICS.md,
+    in the eye's own dtype."""
+    w = Wavefront.from_zernike({(2, 0): 0.5, (4, 0): 0.2, (12, 0): 0.0}, pupil_mm=6.0, dtype=dtype)
     assert w.max_order == 12 > MAX_ORDER
     r = w.rescale(4.5)
     e = 4.5 / 6.0
-    assert r.coefficient(4, 0) == pytest.approx(e ** 4 * 0.2, abs=1e-12)
-    assert r.coefficient(2, 0) == pytest.approx(e ** 2 * (0.5 - math.sqrt(15) * (1 - e * e) * 0.2), abs=1e-12)
+    tol = 1e-12 if dtype == torch.float64 else 1e-6
+    assert r.dtype == dtype
+    assert r.coefficient(4, 0) == pytest.approx(e ** 4 * 0.2, abs=tol)
+    assert r.coefficient(2, 0) == pytest.approx(e ** 2 * (0.5 - math.sqrt(15) * (1 - e * e) * 0.2), abs=tol)
+
+
+def test_rescale_of_a_piston_only_eye_keeps_its_piston():
+    """Order 0 (one coefficient): W is a constant, the same over any pupil."""
+    r = Wavefront(torch.tensor([0.3], dtype=torch.float64), 6.0).rescale(2.0)
+    assert r.coefficients.tolist() == pytest.approx([0.3], abs=1e-15) and r.pupil_mm == 2.0
 
 
 def test_rescale_up_is_an_error_naming_both_sizes():
