@@ -211,3 +211,184 @@ def test_hint_for_a_single_lenslet_is_order_1():
 def test_hint_when_no_lenslet_is_usable():
     assert _too_few([[5.0, 0.0]], 1).endswith(
         "got 0 of 1 (excluded: 1 outside_pupil); these lenslets support no Zernike fit")
+
+
+# ------------------------------------------------------------------ find_centroids: noise
+
+A = 0.01  # noise amplitude: pixels L - A, L, L + A in the ratio 2 : 1 : 2
+L = 0.1  # dark level
+SIGMA = 1.4826 * A  # the MAD of that noise is A
+
+
+def noisy() -> torch.Tensor:
+    """A 30 x 30 image at level L with three-level noise (median L, MAD A), and
+    spots written over it, in units of SIGMA above L:
+
+    - lenslet 0: a 3 x 3 block of 5 sigma whose right column is 3.5 sigma;
+    - lenslet 4: one pixel of 10 sigma in a ring of 1.1875 sigma (3 x 3 box sum
+      19.5 sigma: SNR 6.5);
+    - lenslet 8: a 3 x 3 block of 2.5 sigma (box sum 22.5 sigma, SNR 7.5, but
+      under the 3 sigma threshold everywhere);
+    - the others: noise only (box sums <= 9 A = 6 sigma, SNR <= 2).
+    """
+    gen = torch.Generator().manual_seed(5)
+    levels = torch.tensor([-A] * 360 + [0.0] * 180 + [A] * 360, dtype=torch.float64)
+    img = L + levels[torch.randperm(900, generator=gen)].reshape(30, 30)
+    plateau(img, 0, 3, 3, L + 5 * SIGMA)
+    plateau(img, 0, 3, 5, L + 3.5 * SIGMA, size=(3, 1))
+    plateau(img, 4, 3, 3, L + 1.1875 * SIGMA)
+    plateau(img, 4, 4, 4, L + 10 * SIGMA, size=(1, 1))
+    plateau(img, 8, 3, 3, L + 2.5 * SIGMA)
+    return img
+
+
+def _box_snr(img: torch.Tensor, k: int, background: float, sigma: float) -> float:
+    w = window(img, k) - background
+    return max(float(w[r:r + 3, c:c + 3].sum()) for r in range(8) for c in range(8)) / (3 * sigma)
+
+
+def test_noise_sigma_snr_and_threshold_follow_their_definitions():
+    img = noisy()
+    g = small()
+    cen = find_centroids(img, g, background=L)
+    assert cen.noise_sigma == pytest.approx(SIGMA, rel=1e-12)  # 1.4826 x the MAD
+    assert cen.background.dtype == torch.float64 and bool((cen.background == L).all())
+    for k in range(9):  # the largest 3 x 3 box sum over 3 sigma
+        assert float(cen.snr[k]) == pytest.approx(_box_snr(img, k, L, cen.noise_sigma), rel=1e-12)
+    assert 6 < float(cen.snr[4]) < 7
+    assert cen.missing.tolist() == [False, True, True, True, False, True, True, True, True]
+    # lenslet 0: weights max(I - t, 0), t = max(0.2 peak, 3 sigma) = 3 sigma
+    block = window(img, 0)[3:6, 3:6] - L
+    w = (block - max(0.2 * float(block.max()), 3 * cen.noise_sigma)).clamp(min=0)
+    col = float((w.sum(0) * torch.arange(3, 6)).sum() / w.sum())
+    assert cen.positions_px[0].tolist() == pytest.approx([col, 4.0], abs=1e-12)
+    assert col == pytest.approx((3 * 2 + 4 * 2 + 5 * 0.5) / 4.5, abs=1e-9)
+    # lenslet 4: only the central pixel clears 3 sigma
+    assert cen.positions_px[4].tolist() == pytest.approx([14.0, 14.0], abs=1e-12)
+    # lenslet 8 clears min_snr, but no pixel clears the threshold: no weight, no spot
+    assert bool(cen.missing[8]) and bool(cen.positions_px[8].isnan().all())
+    # a spot exactly at min_snr is kept
+    at = find_centroids(img, g, background=L, min_snr=float(cen.snr[4]))
+    assert not bool(at.missing[4])
+
+
+def test_global_and_numeric_backgrounds():
+    img = noisy()
+    g = small()
+    local = find_centroids(img, g, background=L)
+    glob = find_centroids(img, g, background="global")  # the image median, L
+    assert glob.background.shape == (9,) and bool((glob.background == L).all())
+    assert torch.allclose(glob.positions_px, local.positions_px, rtol=0, atol=1e-12, equal_nan=True)
+    assert torch.equal(glob.missing, local.missing)
+
+
+# ------------------------------------------------------------------ find_centroids: noise-free
+
+def test_noise_free_snr_is_infinite_for_a_spot_and_zero_for_a_blank():
+    img = centred_spots(0.05)  # dim: 3 x 3 box sums of 0.45
+    window(img, 8)[:] = 0.0
+    cen = find_centroids(img, small())
+    assert cen.noise_sigma == 0.0
+    assert cen.snr[:8].tolist() == [math.inf] * 8 and float(cen.snr[8]) == 0.0
+    assert cen.missing.tolist() == [False] * 8 + [True]
+
+
+def test_spots_touching_each_side_of_their_window_are_clipped():
+    """A 3-pixel streak along the top row, left column, right column and bottom
+    row of lenslets 1, 3, 5, 7 and a 3 x 3 block in the top rows of lenslet 0;
+    centred blocks elsewhere. Border pixels count when two of their neighbours
+    are above the threshold too: the streak's middle pixel."""
+    img = centred_spots()
+    for k in (0, 1, 3, 5, 7):
+        window(img, k)[:] = 0.0
+    plateau(img, 0, 0, 3)  # a third of its weight on the top row
+    plateau(img, 1, 0, 3, size=(1, 3))
+    plateau(img, 3, 3, 0, size=(3, 1))
+    plateau(img, 5, 3, 9, size=(3, 1))
+    plateau(img, 7, 9, 3, size=(1, 3))
+    g = small()
+    cen = find_centroids(img, g)
+    assert not bool(cen.missing.any())
+    assert torch.nonzero(cen.clipped).flatten().tolist() == [0, 1, 3, 5, 7]
+    want = g.reference() - 0.5
+    want[0, 1], want[1, 1], want[3, 0], want[5, 0], want[7, 1] = 1.0, 0.0, 0.0, 29.0, 29.0
+    assert torch.allclose(cen.positions_px, want, rtol=0, atol=1e-12)
+    # edge_fraction: a third of the weight on the border clips at 0.3, not at 0.5
+    assert torch.nonzero(find_centroids(img, g, edge_fraction=0.3).clipped).flatten().tolist() == \
+        [0, 1, 3, 5, 7]
+    assert not bool(find_centroids(img, g, edge_fraction=0.5).clipped.any())
+    # edge_fraction 0: any weight on the border clips; the centred blocks have none
+    assert torch.nonzero(find_centroids(img, g, edge_fraction=0.0).clipped).flatten().tolist() == \
+        [0, 1, 3, 5, 7]
+
+
+def test_lone_pixels_are_dropped_unless_they_hold_half_the_weight():
+    img = centred_spots()
+    w = window(img, 4)
+    for r, c in [(0, 0), (0, 2), (0, 4), (0, 6), (0, 8), (9, 0), (9, 2), (9, 4), (9, 6)]:
+        w[r, c] = 0.5  # nine lone pixels: exactly the block's weight
+    window(img, 2)[:] = 0.0
+    window(img, 2)[6, 7] = 0.5  # an undersampled, one-pixel spot
+    g = small()
+    cen = find_centroids(img, g, threshold=0.0)
+    assert not bool(cen.missing.any()) and not bool(cen.clipped.any())
+    want = g.reference() - 0.5
+    want[2] = torch.tensor([27.0, 6.0], dtype=torch.float64)
+    assert torch.allclose(cen.positions_px, want, rtol=0, atol=1e-12)
+
+
+def test_saturation_level():
+    img = centred_spots()
+    window(img, 0)[4, 4] = 1.0
+    window(img, 1)[4, 4] = 1.0 * (1 - 1e-6)  # within _SAT_TOL of full scale
+    window(img, 2)[4, 4] = 1.0 * (1 - 2e-6)
+    g = small()
+    assert torch.nonzero(find_centroids(img, g).saturated).flatten().tolist() == [0, 1]
+    assert torch.nonzero(find_centroids(img * 2, g, saturation=2.0).saturated).flatten().tolist() == [0, 1]
+    off = find_centroids(img, g, saturation=None).saturated
+    assert off.dtype == torch.bool and off.shape == (9,) and not bool(off.any())
+    assert torch.equal(find_centroids(img, g, saturation=None).positions_px,
+                       find_centroids(img, g).positions_px)
+
+
+def test_windows_overhanging_the_image_ignore_the_outside():
+    """A 28 x 28 image: the edge lenslets' 10-pixel windows reach one pixel past it."""
+    g = small(image_shape=(28, 28))
+    img = torch.zeros(28, 28, dtype=torch.float64)
+    for r in (3, 13, 23):
+        for c in (3, 13, 23):
+            img[r - 1:r + 2, c - 1:c + 2] = 0.5
+    cen = find_centroids(img, g)
+    want = torch.tensor([[c, r] for r in (3.0, 13.0, 23.0) for c in (3.0, 13.0, 23.0)],
+                        dtype=torch.float64)
+    assert torch.allclose(cen.positions_px, want, rtol=0, atol=1e-12)
+    assert float(cen.peak.max()) == 0.5
+    assert not bool(cen.missing.any() | cen.clipped.any())
+
+
+def test_min_peak_fraction_is_relative_to_the_spots_in_the_pupil():
+    """Pupil 0.25 mm: the centre and edge lenslets are inside, the corners out
+    (and dark). Dim edge spots (box 0.45) against a bright centre (4.5): the 90th
+    percentile inside the pupil is 2.88, so at 0.25 of it they are missing; the
+    dark corners must not pull that percentile down."""
+    g = small(0.25)
+    assert g.in_pupil().tolist() == [False, True, False, True, True, True, False, True, False]
+    img = centred_spots(0.05)
+    for k in (0, 2, 6, 8):
+        window(img, k)[:] = 0.0
+    plateau(img, 4, 3, 3, 0.5)
+    assert torch.nonzero(~find_centroids(img, g, min_peak_fraction=0.25).missing).flatten().tolist() == [4]
+    assert torch.nonzero(~find_centroids(img, g, min_peak_fraction=0.1).missing).flatten().tolist() == \
+        [1, 3, 4, 5, 7]
+
+
+def test_no_lenslet_in_the_pupil():
+    """2 x 2 lenslets under a 0.1 mm pupil: no lenslet centre inside; spots are still found."""
+    g = LensletGeometry(0.1, 5.0, 10.0, (2, 2), 0.1)
+    assert not bool(g.in_pupil().any())
+    img = torch.zeros(20, 20, dtype=torch.float64)
+    for r in (4, 14):
+        for c in (4, 14):
+            img[r - 1:r + 2, c - 1:c + 2] = 0.5
+    cen = find_centroids(img, g)
+    assert torch.allclose(cen.positions_px, g.reference() - 0.5, rtol=0, atol=1e-12)
