@@ -392,3 +392,39 @@ def test_no_lenslet_in_the_pupil():
             img[r - 1:r + 2, c - 1:c + 2] = 0.5
     cen = find_centroids(img, g)
     assert torch.allclose(cen.positions_px, g.reference() - 0.5, rtol=0, atol=1e-12)
+
+
+# Scattered lenslets (mm, 6 mm pupil) too few for max_order: the hint names the
+# highest order whose fit has condition number <= 100. Layouts where orders are
+# skipped on the way down (the order two below fits too), where the next order
+# down would be underdetermined, or where the condition number of a higher order
+# is just over 100, or its two largest / smallest singular values differ widely.
+HINT_LAYOUTS = {
+    "order_below_fits": ([[0.958, -0.187], [1.939, 0.668], [1.342, -1.481], [-0.686, 0.375],
+                          [-0.976, -0.217], [-1.49, -0.667], [0.562, -0.084], [-0.273, -0.427],
+                          [-1.358, 0.761], [1.313, -1.335], [0.815, -1.799]], 6),
+    "three_lenslets": ([[0.188, -1.476], [-0.347, 1.746], [0.998, -1.587]], 4),
+    "one_weak_direction": ([[0.594, 0.796], [0.067, 0.242], [0.666, 0.724], [0.181, -0.487],
+                            [-0.008, 0.713]], 5),
+    "one_strong_direction": ([[-2.101, -1.618], [2.345, 0.435], [-2.163, -0.133], [1.452, -1.819],
+                              [1.483, -1.362], [-0.562, -1.438], [-2.153, 1.429]], 5),
+    "condition_just_over_100": ([[0.315, 0.009], [0.458, -0.007], [-0.011, 0.026], [-0.035, 0.05]], 3),
+}
+
+
+@pytest.mark.parametrize("name", list(HINT_LAYOUTS))
+def test_hint_is_the_highest_well_conditioned_order(name):
+    pos, max_order = HINT_LAYOUTS[name]
+    text = _too_few(pos, max_order)
+    k = int(re.search(r"expected max_order <= (\d+) \(the highest these lenslets fit", text).group(1))
+    p = torch.tensor(pos, dtype=torch.float64)
+
+    def condition(order):
+        try:
+            return fit_slopes(p, torch.zeros_like(p), pupil_mm=6.0, max_order=order).condition_number
+        except OpticsError as e:
+            assert re.search("too few lenslets|ill-conditioned", str(e))
+            return math.inf
+
+    assert condition(k) <= 100
+    assert all(condition(order) > 100 for order in range(k + 1, max_order))
