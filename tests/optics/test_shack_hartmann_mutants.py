@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import re
+from dataclasses import replace
 
 import pytest
 import torch
@@ -428,3 +429,24 @@ def test_hint_is_the_highest_well_conditioned_order(name):
 
     assert condition(k) <= 100
     assert all(condition(order) > 100 for order in range(k + 1, max_order))
+
+
+def test_fit_summary_lines():
+    eye = Wavefront.from_zernike({(2, 0): 1.0, (3, 1): 0.2}, pupil_mm=6.0)
+    g = LensletGeometry(0.5, 5.0, 10.0, (12, 12), 6.0)
+    s, _ = mean_slopes(eye, g)
+    s[5] = math.nan
+    fit = fit_slopes(g.lenslet_mm(), s, pupil_mm=6.0, max_order=4, subaperture_mm=0.5)
+    wf = fit.wavefront
+    assert fit.summary().split("\n") == [
+        "Shack-Hartmann fit: orders 1..4 over a 6 mm pupil at 555 nm",
+        "  lenslets used 111 of 144 (excluded: 32 outside pupil, 1 no slope)",
+        f"  residual {fit.residual_rms_mrad:.4g} mrad RMS, condition number 5.73",
+        f"  refraction {wf.refraction()}, RMS (n>=2) 1.02 µm, HOA RMS (n>=3) 0.2 µm",
+    ]
+    assert wf.rms(2) == pytest.approx(math.hypot(1.0, 0.2), abs=1e-9)
+    inside = g.in_pupil()
+    clean = fit_slopes(g.lenslet_mm()[inside], s[inside].nan_to_num(), pupil_mm=6.0, max_order=2)
+    lines = replace(clean, source="eye.csv").summary().split("\n")
+    assert lines[0] == "Shack-Hartmann fit of eye.csv: orders 1..2 over a 6 mm pupil at 555 nm"
+    assert lines[1] == "  lenslets used 112 of 112 (excluded: none)"
