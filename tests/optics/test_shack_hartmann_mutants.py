@@ -15,7 +15,7 @@ from dataclasses import replace
 import pytest
 import torch
 
-from vrtorch.errors import OpticsError
+from vrtorch.errors import OpticsError, ShapeError
 from vrtorch.optics.shack_hartmann import (
     LensletGeometry,
     SensorNoise,
@@ -263,6 +263,8 @@ def test_noise_sigma_snr_and_threshold_follow_their_definitions():
     w = (block - max(0.2 * float(block.max()), 3 * cen.noise_sigma)).clamp(min=0)
     col = float((w.sum(0) * torch.arange(3, 6)).sum() / w.sum())
     assert cen.positions_px[0].tolist() == pytest.approx([col, 4.0], abs=1e-12)
+    assert float(cen.flux[0]) == pytest.approx(float(w.sum()), rel=1e-12)
+    assert float(cen.peak[0]) == pytest.approx(5 * SIGMA, rel=1e-12)
     assert col == pytest.approx((3 * 2 + 4 * 2 + 5 * 0.5) / 4.5, abs=1e-9)
     # lenslet 4: only the central pixel clears 3 sigma
     assert cen.positions_px[4].tolist() == pytest.approx([14.0, 14.0], abs=1e-12)
@@ -450,3 +452,42 @@ def test_fit_summary_lines():
     lines = replace(clean, source="eye.csv").summary().split("\n")
     assert lines[0] == "Shack-Hartmann fit of eye.csv: orders 1..2 over a 6 mm pupil at 555 nm"
     assert lines[1] == "  lenslets used 112 of 112 (excluded: none)"
+
+
+# ------------------------------------------------------------------ fit_slopes arguments
+
+def test_fit_slopes_argument_errors():
+    pos = torch.zeros(4, 2, dtype=torch.float64)
+    slopes = torch.zeros(4, 2)
+    with pytest.raises(ShapeError, match=r"^positions_mm: expected shape "):
+        fit_slopes(torch.zeros(4, 3), slopes, pupil_mm=3.0, max_order=1)
+    bad = pos.clone()
+    bad[2, 1] = math.inf
+    with pytest.raises(OpticsError, match=msg("positions_mm: expected finite values, got 1 non-finite "
+                                              "(first at index (2, 1))")):
+        fit_slopes(bad, slopes, pupil_mm=3.0, max_order=1)
+    with pytest.raises(OpticsError, match=msg("pupil_mm: expected a value in (0, 1000] mm, got 0")):
+        fit_slopes(pos, slopes, pupil_mm=0, max_order=1)
+    for order in (0, 21, 2.5, True):
+        with pytest.raises(OpticsError, match=msg(f"max_order: expected an integer in [1, 20], "
+                                                  f"got {order!r}")):
+            fit_slopes(pos, slopes, pupil_mm=3.0, max_order=order)
+    # 1 and 20 are valid orders (one lenslet is too few for 20)
+    assert fit_slopes(pos, slopes, pupil_mm=3.0, max_order=1).max_order == 1
+    with pytest.raises(OpticsError, match=r"^fit_slopes: too few lenslets for max_order=20: "):
+        fit_slopes(pos[:1], slopes[:1], pupil_mm=3.0, max_order=20)
+
+
+def test_fit_slopes_pupil_rim_and_dtypes():
+    """A lenslet on the rim of the fit pupil (to 1e-12 of r^2) is used; float32
+    positions and slopes are promoted to the fit's dtype."""
+    rim = 1.50000000000075  # rim^2 == 1.5^2 (1 + 1e-12) exactly
+    assert rim * rim == 1.5 * 1.5 * (1 + 1e-12)
+    pos = torch.tensor([[1.5, 0.0], [0.0, -rim], [0.0, 0.0]], dtype=torch.float32).double()
+    pos[1, 1] = -rim
+    fit = fit_slopes(pos.float(), torch.ones(3, 2, dtype=torch.float32), pupil_mm=3.0, max_order=1)
+    assert fit.positions_mm.dtype == torch.float64 and fit.slopes_mrad.dtype == torch.float64
+    edge = fit_slopes(pos, torch.ones(3, 2), pupil_mm=3.0, max_order=1)
+    assert edge.n_used == 3 and edge.excluded["outside_pupil"] == 0
+    # unit slopes in x and y are the tilts c = r / 2 = 0.75 µm
+    assert edge.wavefront.coefficients[1:3].tolist() == pytest.approx([0.75, 0.75], abs=1e-12)
