@@ -483,8 +483,7 @@ def test_fit_slopes_pupil_rim_and_dtypes():
     positions and slopes are promoted to the fit's dtype."""
     rim = 1.50000000000075  # rim^2 == 1.5^2 (1 + 1e-12) exactly
     assert rim * rim == 1.5 * 1.5 * (1 + 1e-12)
-    pos = torch.tensor([[1.5, 0.0], [0.0, -rim], [0.0, 0.0]], dtype=torch.float32).double()
-    pos[1, 1] = -rim
+    pos = torch.tensor([[1.5, 0.0], [0.0, -rim], [0.0, 0.0]], dtype=torch.float64)
     fit = fit_slopes(pos.float(), torch.ones(3, 2, dtype=torch.float32), pupil_mm=3.0, max_order=1)
     assert fit.positions_mm.dtype == torch.float64 and fit.slopes_mrad.dtype == torch.float64
     edge = fit_slopes(pos, torch.ones(3, 2), pupil_mm=3.0, max_order=1)
