@@ -490,3 +490,55 @@ def test_fit_slopes_pupil_rim_and_dtypes():
     assert edge.n_used == 3 and edge.excluded["outside_pupil"] == 0
     # unit slopes in x and y are the tilts c = r / 2 = 0.75 µm
     assert edge.wavefront.coefficients[1:3].tolist() == pytest.approx([0.75, 0.75], abs=1e-12)
+
+
+def test_fit_statistics_against_numpy_least_squares():
+    """Condition number, fitted slopes, residual RMS and coefficient standard
+    errors s^2 (A^T A)^-1 (s^2 = RSS / (2N - p)) from numpy on the design matrix
+    of slope_basis, for noisy slopes on an irregular layout."""
+    import numpy as np
+
+    from vrtorch.optics.shack_hartmann import slope_basis
+
+    pos = torch.tensor(HINT_LAYOUTS["one_strong_direction"][0] + HINT_LAYOUTS["order_below_fits"][0],
+                       dtype=torch.float64)
+    gen = torch.Generator().manual_seed(2)
+    slopes = torch.randn(pos.shape[0], 2, generator=gen, dtype=torch.float64)
+    fit = fit_slopes(pos, slopes, pupil_mm=6.0, max_order=3)
+    A = slope_basis(pos, pupil_mm=6.0, max_order=3)[..., 1:].reshape(-1, 9).numpy()
+    b = slopes.reshape(-1).numpy()
+    c, rss, _, sv = np.linalg.lstsq(A, b, rcond=None)
+    dof = b.size - 9
+    assert fit.condition_number == pytest.approx(sv[0] / sv[-1], rel=1e-9)
+    assert fit.condition_number == pytest.approx(np.linalg.cond(A), rel=1e-9)
+    assert fit.wavefront.coefficients[1:].numpy() == pytest.approx(c, abs=1e-10)
+    assert fit.fitted_slopes_mrad.reshape(-1).numpy() == pytest.approx(A @ c, abs=1e-10)
+    assert fit.residual_rms_mrad == pytest.approx(math.sqrt(float(rss[0]) / pos.shape[0]), rel=1e-9)
+    sigma = np.sqrt(np.diag(np.linalg.inv(A.T @ A)) * float(rss[0]) / dof)
+    assert float(fit.coefficient_sigma_um[0]) == 0.0
+    assert fit.coefficient_sigma_um[1:].numpy() == pytest.approx(sigma, rel=1e-9)
+
+
+def test_exactly_determined_fit():
+    """One lenslet, two tilts: 2N = p is enough; no spare degree of freedom, so
+    the standard errors are NaN. Tilt slopes of 2/3 mrad per µm (6 mm pupil) are
+    well conditioned."""
+    one = torch.tensor([[0.1, 0.2]], dtype=torch.float64)
+    fit = fit_slopes(one, torch.tensor([[0.3, -0.7]]), pupil_mm=3.7, max_order=1)
+    assert fit.n_used == 1 and fit.condition_number == pytest.approx(1.0, abs=1e-12)
+    assert float(fit.coefficient_sigma_um[0]) == 0.0 and bool(fit.coefficient_sigma_um[1:].isnan().all())
+    # dW/dx = 2 c / r for c_1^1, dW/dy = 2 c / r for c_1^-1
+    assert fit.wavefront.coefficients[1:].tolist() == pytest.approx([-0.7 * 1.85 / 2, 0.3 * 1.85 / 2])
+    wide = fit_slopes(one, torch.tensor([[0.3, -0.7]]), pupil_mm=6.0, max_order=1)
+    assert wide.condition_number == pytest.approx(1.0, abs=1e-12)
+
+
+def test_too_few_message_lists_the_exclusions():
+    assert _too_few([[0.0, 0.0]], 2) == (
+        "fit_slopes: too few lenslets for max_order=2: 5 unknowns (Zernike j = 1..5) need at least 3 "
+        "lenslets with slopes inside the 6 mm pupil, got 1 of 1 (excluded: none); expected max_order "
+        "<= 1 (the highest these lenslets fit with condition number <= 100)")
+    pos = torch.tensor([[0.0, 0.0], [5.0, 0.0], [1.0, 1.0]], dtype=torch.float64)
+    slopes = torch.tensor([[0.0, 0.0], [0.0, 0.0], [math.nan, 0.0]])
+    with pytest.raises(OpticsError, match=re.escape("got 1 of 3 (excluded: 1 outside_pupil, 1 no_slope);")):
+        fit_slopes(pos, slopes, pupil_mm=6.0, max_order=2)
