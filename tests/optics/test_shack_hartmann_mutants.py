@@ -492,23 +492,27 @@ def test_fit_slopes_pupil_rim_and_dtypes():
     assert edge.wavefront.coefficients[1:3].tolist() == pytest.approx([0.75, 0.75], abs=1e-12)
 
 
-def test_fit_statistics_against_numpy_least_squares():
+@pytest.mark.parametrize("layouts, order", [(("one_strong_direction", "order_below_fits"), 3),
+                                             (("three_lenslets",), 2)])  # 2N - p = 27, 1
+def test_fit_statistics_against_numpy_least_squares(layouts, order):
     """Condition number, fitted slopes, residual RMS and coefficient standard
     errors s^2 (A^T A)^-1 (s^2 = RSS / (2N - p)) from numpy on the design matrix
-    of slope_basis, for noisy slopes on an irregular layout."""
+    of slope_basis, for noisy slopes on irregular layouts."""
     import numpy as np
 
     from vrtorch.optics.shack_hartmann import slope_basis
 
-    pos = torch.tensor(HINT_LAYOUTS["one_strong_direction"][0] + HINT_LAYOUTS["order_below_fits"][0],
-                       dtype=torch.float64)
+    pos = torch.tensor(sum((HINT_LAYOUTS[k][0] for k in layouts), []), dtype=torch.float64)
     gen = torch.Generator().manual_seed(2)
     slopes = torch.randn(pos.shape[0], 2, generator=gen, dtype=torch.float64)
-    fit = fit_slopes(pos, slopes, pupil_mm=6.0, max_order=3)
-    A = slope_basis(pos, pupil_mm=6.0, max_order=3)[..., 1:].reshape(-1, 9).numpy()
+    fit = fit_slopes(pos, slopes, pupil_mm=6.0, max_order=order)
+    assert torch.equal(fit.positions_mm, pos) and torch.equal(fit.slopes_mrad, slopes)
+    assert fit.max_order == order and bool(fit.used.all())
+    p = (order + 1) * (order + 2) // 2 - 1
+    A = slope_basis(pos, pupil_mm=6.0, max_order=order)[..., 1:].reshape(-1, p).numpy()
     b = slopes.reshape(-1).numpy()
     c, rss, _, sv = np.linalg.lstsq(A, b, rcond=None)
-    dof = b.size - 9
+    dof = b.size - p
     assert fit.condition_number == pytest.approx(sv[0] / sv[-1], rel=1e-9)
     assert fit.condition_number == pytest.approx(np.linalg.cond(A), rel=1e-9)
     assert fit.wavefront.coefficients[1:].numpy() == pytest.approx(c, abs=1e-10)
@@ -542,3 +546,15 @@ def test_too_few_message_lists_the_exclusions():
     slopes = torch.tensor([[0.0, 0.0], [0.0, 0.0], [math.nan, 0.0]])
     with pytest.raises(OpticsError, match=re.escape("got 1 of 3 (excluded: 1 outside_pupil, 1 no_slope);")):
         fit_slopes(pos, slopes, pupil_mm=6.0, max_order=2)
+
+
+def test_blocked_lenslets_as_indices_sets_and_masks():
+    g = small()
+    eye = Wavefront.from_zernike({(2, 0): 0.01}, pupil_mm=0.3)
+    for blocked in ({0, 4}, [0, 4], torch.tensor([0, 4])):
+        cen = find_centroids(simulate_sensor(eye, g, blocked=blocked), g)
+        assert torch.nonzero(cen.missing).flatten().tolist() == [0, 4]
+    for bad in ([9], [-1], [3, 12]):
+        wrong = [i for i in bad if not 0 <= i < 9]
+        with pytest.raises(OpticsError, match=msg(f"blocked: expected lenslet indices in [0, 8], got {wrong}")):
+            simulate_sensor(eye, g, blocked=bad)
