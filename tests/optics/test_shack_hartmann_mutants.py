@@ -558,3 +558,36 @@ def test_blocked_lenslets_as_indices_sets_and_masks():
         wrong = [i for i in bad if not 0 <= i < 9]
         with pytest.raises(OpticsError, match=msg(f"blocked: expected lenslet indices in [0, 8], got {wrong}")):
             simulate_sensor(eye, g, blocked=bad)
+
+
+@pytest.mark.parametrize("kw, text", [
+    ({"peak": 0}, "peak: expected a value in (0, 1e+06], got 0"),
+    ({"peak": 1e6 + 0.5}, "peak: expected a value in (0, 1e+06], got 1000000.5"),
+    ({"saturation_gain": 0}, "saturation_gain: expected a value in (0, 1e+06], got 0"),
+    ({"saturation_gain": 1e6 + 0.5}, "saturation_gain: expected a value in (0, 1e+06], got 1000000.5"),
+    ({"spot_sigma_um": 0}, "spot_sigma_um: expected a value in (0, 10000] µm, got 0"),
+    ({"spot_sigma_um": 2e4}, "spot_sigma_um: expected a value in (0, 10000] µm, got 20000.0"),
+])
+def test_simulate_sensor_argument_errors(kw, text):
+    with pytest.raises(OpticsError, match=msg(text)):
+        simulate_sensor(Wavefront.from_zernike({(2, 0): 0.01}, pupil_mm=0.3), small(), **kw)
+
+
+def test_simulated_spot_energy_and_saturation_gain():
+    """A flat wavefront's spot is a pixel-integrated Gaussian centred between
+    four pixels: its energy is peak / erf(1 / (2 sqrt(2) sigma))^2 (sigma in px),
+    so that a spot centred on a pixel would peak at `peak`; `saturated` spots are
+    saturation_gain (default 4) times brighter."""
+    g = small()
+    flat = Wavefront.from_zernike({(2, 0): 0.0}, pupil_mm=0.3)
+    for sigma_um in (15.0, None):
+        img = simulate_sensor(flat, g, peak=0.05, spot_sigma_um=sigma_um, dtype=torch.float64)[0]
+        sig = (15.0 if sigma_um else 0.376 * 0.555 * 5.0 / 0.1) / 10.0
+        energy = 0.05 / math.erf(1 / (2 * math.sqrt(2) * sig)) ** 2
+        assert float(window(img, 4).sum()) == pytest.approx(energy, rel=1e-3)
+    base = simulate_sensor(flat, g, peak=0.05, dtype=torch.float64)[0]
+    for gain in (None, 0.5):
+        kw = {} if gain is None else {"saturation_gain": gain}
+        img = simulate_sensor(flat, g, peak=0.05, saturated=[4], dtype=torch.float64, **kw)[0]
+        assert float(window(img, 4).max()) == pytest.approx((gain or 4.0) * float(window(base, 4).max()),
+                                                             rel=1e-12)
