@@ -566,7 +566,7 @@ def test_blocked_lenslets_as_indices_sets_and_masks():
     ({"saturation_gain": 0}, "saturation_gain: expected a value in (0, 1e+06], got 0"),
     ({"saturation_gain": 1e6 + 0.5}, "saturation_gain: expected a value in (0, 1e+06], got 1000000.5"),
     ({"spot_sigma_um": 0}, "spot_sigma_um: expected a value in (0, 10000] µm, got 0"),
-    ({"spot_sigma_um": 2e4}, "spot_sigma_um: expected a value in (0, 10000] µm, got 20000.0"),
+    ({"spot_sigma_um": 1e4 + 0.5}, "spot_sigma_um: expected a value in (0, 10000] µm, got 10000.5"),
 ])
 def test_simulate_sensor_argument_errors(kw, text):
     with pytest.raises(OpticsError, match=msg(text)):
@@ -591,3 +591,20 @@ def test_simulated_spot_energy_and_saturation_gain():
         img = simulate_sensor(flat, g, peak=0.05, saturated=[4], dtype=torch.float64, **kw)[0]
         assert float(window(img, 4).max()) == pytest.approx((gain or 4.0) * float(window(base, 4).max()),
                                                              rel=1e-12)
+
+
+def test_simulate_sensor_samples_and_tiny_spots():
+    """samples=1 puts each spot at the slope of the lenslet's centre, not the
+    mean over its sub-aperture (0.03 mrad apart here for coma)."""
+    g, eye, _ = _small_eye_image()
+    img = simulate_sensor(eye, g, spot_sigma_um=10.0, samples=1, dtype=torch.float64)
+    cen = find_centroids(img, g, threshold=0.0)
+    pos = g.lenslet_mm()
+    full = pos.abs().max(1).values < 0.2  # the 16 fully lit sub-apertures
+    gx, gy = eye.gradient(pos[:, 0], pos[:, 1])
+    err = (cen.slopes_mrad - torch.stack([gx, gy], 1))[full]
+    assert int(full.sum()) == 16 and float(err.abs().max()) < 5e-3  # ~6e-4 (the 3 sigma threshold)
+    # a spot far under a pixel (sigma 0.5 µm = 0.05 px) holds `peak` in all (here over 4 pixels)
+    tiny = simulate_sensor(Wavefront.from_zernike({(2, 0): 0.0}, pupil_mm=0.3), small(), peak=0.5,
+                           spot_sigma_um=0.5, dtype=torch.float64)[0]
+    assert float(window(tiny, 4).sum()) == pytest.approx(0.5, rel=1e-9)
