@@ -556,8 +556,13 @@ def test_blocked_lenslets_as_indices_sets_and_masks():
         assert torch.nonzero(cen.missing).flatten().tolist() == [0, 4]
     for bad in ([9], [-1], [3, 12]):
         wrong = [i for i in bad if not 0 <= i < 9]
-        with pytest.raises(OpticsError, match=msg(f"blocked: expected lenslet indices in [0, 8], got {wrong}")):
-            simulate_sensor(eye, g, blocked=bad)
+        for name in ("blocked", "saturated"):
+            with pytest.raises(OpticsError, match=msg(f"{name}: expected lenslet indices in [0, 8], "
+                                                      f"got {wrong}")):
+                simulate_sensor(eye, g, **{name: bad})
+    with pytest.raises(ShapeError, match=msg("saturated: expected shape (9,) or (3, 3) bool, or lenslet "
+                                             "indices, got (4,)")):
+        simulate_sensor(eye, g, saturated=torch.zeros(4, dtype=torch.bool))
 
 
 @pytest.mark.parametrize("kw, text", [
