@@ -613,3 +613,21 @@ def test_simulate_sensor_samples_and_tiny_spots():
     tiny = simulate_sensor(Wavefront.from_zernike({(2, 0): 0.0}, pupil_mm=0.3), small(), peak=0.5,
                            spot_sigma_um=0.5, dtype=torch.float64)[0]
     assert float(window(tiny, 4).sum()) == pytest.approx(0.5, rel=1e-9)
+
+
+def test_light_falling_off_the_sensor_is_lost():
+    """Broad spots (sigma 3 px) in the corner lenslets 0 and 8: the image holds
+    each spot's energy (times its lit fraction) times the Gaussian mass over the
+    sensor's extent [-0.5, 29.5] in each axis (about 95 %); nothing else is lost
+    or added."""
+    g = small()
+    flat = Wavefront.from_zernike({(2, 0): 0.0}, pupil_mm=0.3)
+    img = simulate_sensor(flat, g, peak=0.05, spot_sigma_um=30.0, blocked=[1, 2, 3, 4, 5, 6, 7],
+                          dtype=torch.float64)[0]
+    sig = 3.0
+    phi = lambda x: 0.5 * (1 + math.erf(x / math.sqrt(2)))  # noqa: E731
+    energy = 0.05 / math.erf(1 / (2 * math.sqrt(2) * sig)) ** 2
+    on_sensor = (phi((29.5 - 4.5) / sig) - phi((-0.5 - 4.5) / sig)) ** 2  # the same for (24.5, 24.5)
+    fill = mean_slopes(flat, g)[1]
+    assert float(img.sum()) == pytest.approx(float(fill[0] + fill[8]) * energy * on_sensor, rel=1e-9)
+    assert float(img[0, 0]) > 0 and float(img[29, 29]) > 0
