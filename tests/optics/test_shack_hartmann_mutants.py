@@ -631,3 +631,38 @@ def test_light_falling_off_the_sensor_is_lost():
     fill = mean_slopes(flat, g)[1]
     assert float(img.sum()) == pytest.approx(float(fill[0] + fill[8]) * energy * on_sensor, rel=1e-9)
     assert float(img[0, 0]) > 0 and float(img[29, 29]) > 0
+
+
+ALL = list(range(9))  # every lenslet blocked: a dark frame
+
+
+def test_dark_frame_noise_statistics():
+    """Dark frames (every lenslet blocked), 900 pixels: photon noise on the
+    background, mean b and variance (b fw + r^2) / fw^2; read noise alone
+    (b = 0, r = 1 e-) is a Gaussian clipped at 0: half the pixels 0, mean
+    phi(0) / fw = 0.3989 / fw. Bounds are 4 standard errors."""
+    g, flat = small(), Wavefront.from_zernike({(2, 0): 0.0}, pupil_mm=0.3)
+    fw, b, r = 400.0, 0.25, 3.0
+    img = simulate_sensor(flat, g, blocked=ALL, dtype=torch.float64,
+                          noise=SensorNoise(full_well_e=fw, read_noise_e=r, background=b))[0]
+    var = (b * fw + r * r) / fw ** 2
+    assert float(img.mean()) == pytest.approx(b, abs=4 * math.sqrt(var / 900))
+    assert float(img.var()) == pytest.approx(var, rel=4 * math.sqrt(2 / 899))
+    read = simulate_sensor(flat, g, blocked=ALL, dtype=torch.float64,
+                           noise=SensorNoise(full_well_e=fw, read_noise_e=1.0, background=0.0))[0]
+    assert float((read > 0).double().mean()) == pytest.approx(0.5, abs=4 * 0.5 / 30)
+    assert float(read.mean()) * fw == pytest.approx(1 / math.sqrt(2 * math.pi), abs=4 * 0.584 / 30)
+
+
+def test_noise_is_reproducible_from_its_generator():
+    g, eye = small(), Wavefront.from_zernike({(2, 0): 0.01}, pupil_mm=0.3)
+    noise = SensorNoise(full_well_e=1000.0, read_noise_e=5.0, background=0.1)
+    run = lambda seed=None: simulate_sensor(  # noqa: E731
+        eye, g, noise=noise, generator=None if seed is None else torch.Generator().manual_seed(seed))
+    assert torch.equal(run(), run()) and torch.equal(run(), run(0))  # default: seed 0
+    assert torch.equal(run(1), run(1)) and not torch.equal(run(1), run(2))
+    with torch.random.fork_rng():  # the global generator plays no part
+        torch.manual_seed(123)
+        a = run(1)
+        torch.manual_seed(456)
+        assert torch.equal(a, run(1)) and torch.equal(run(), run(0))
