@@ -666,3 +666,57 @@ def test_noise_is_reproducible_from_its_generator():
         a = run(1)
         torch.manual_seed(456)
         assert torch.equal(a, run(1)) and torch.equal(run(), run(0))
+
+
+def test_lenslets_on_the_pupil_rim_are_inside():
+    rim = 1.50000000000075  # rim^2 == 1.5^2 (1 + 1e-12) exactly
+    for pitch in (1.5, rim):  # edge lenslet centres at exactly r, and at r to 1e-12 of r^2
+        g = LensletGeometry(pitch, 5.0, pitch * 250.0, (3, 3), 3.0)
+        assert g.in_pupil().tolist() == [False, True, False, True, True, True, False, True, False]
+
+
+def test_mean_slopes_of_a_smaller_lit_pupil():
+    """6 x 6 lenslets lit over 0.5 of a 0.6 mm wavefront pupil: slopes are the
+    mean gradient over the lit part of each sub-aperture (a dense midpoint
+    average), 0 where none is lit; fill is the lit fraction on a 16 x 16
+    midpoint grid."""
+    g = LensletGeometry(0.1, 5.0, 10.0, (6, 6), 0.5)
+    eye = Wavefront.from_zernike({(2, 0): 0.05, (2, 2): 0.03, (1, 1): 0.01}, pupil_mm=0.6)
+    slopes, fill = mean_slopes(eye, g)
+    pos = g.lenslet_mm()
+    u = (torch.arange(16, dtype=torch.float64) + 0.5) / 16 - 0.5
+    dense = (torch.arange(200, dtype=torch.float64) + 0.5) / 200 - 0.5
+    for k in range(36):
+        U, V = torch.meshgrid(u * 0.1 + pos[k, 0], u * 0.1 + pos[k, 1], indexing="ij")
+        assert float(fill[k]) == float((U.square() + V.square() <= 0.25 ** 2).double().mean())
+        X, Y = torch.meshgrid(dense * 0.1 + pos[k, 0], dense * 0.1 + pos[k, 1], indexing="ij")
+        lit = X.square() + Y.square() <= 0.25 ** 2
+        if not bool(lit.any()):
+            assert slopes[k].tolist() == [0.0, 0.0] and float(fill[k]) == 0.0
+            continue
+        gx, gy = eye.gradient(X[lit], Y[lit])
+        mean = torch.stack([gx.mean(), gy.mean()])
+        if bool(lit.all()):  # the gradient is linear (order 2): 4 x 4 nodes give its mean exactly
+            assert torch.allclose(slopes[k], mean, rtol=0, atol=1e-9)
+        else:  # 4 x 4 nodes clipped to the lit disk: nearer the lit part's mean than the square's
+            cx, cy = eye.gradient(pos[k, :1], pos[k, 1:])
+            square = torch.cat([cx, cy])
+            assert float((slopes[k] - mean).norm()) < float((slopes[k] - square).norm())
+    assert int((fill == 0).sum()) == 4
+    f32, _ = mean_slopes(eye, g, dtype=torch.float32)
+    assert f32.dtype == torch.float32 and torch.allclose(f32.double(), slopes, atol=1e-6)
+
+
+def test_mean_slopes_pupil_limit():
+    g = LensletGeometry(0.1, 5.0, 10.0, (3, 3), 0.29 * (1 + 1e-12))
+    assert mean_slopes(Wavefront.from_zernike({(2, 0): 0.1}, pupil_mm=0.29), g)[0].shape == (9, 2)
+    with pytest.raises(OpticsError, match=msg("geometry pupil_mm 0.3 mm: expected at most the wavefront's "
+                                              "measured pupil 0.29 mm (no extrapolation)")):
+        mean_slopes(Wavefront.from_zernike({(2, 0): 0.1}, pupil_mm=0.29), small())
+
+
+def test_simulated_image_range_and_dtype():
+    g, flat = small(), Wavefront.from_zernike({(2, 0): 0.0}, pupil_mm=0.3)
+    img = simulate_sensor(flat, g, peak=0.5, saturated=[4])  # 4 x 0.5 saturates
+    assert img.shape == (1, 30, 30) and img.dtype == torch.float32
+    assert float(img.max()) == 1.0 and float(window(img[0], 0).max()) < 0.5
