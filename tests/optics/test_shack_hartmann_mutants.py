@@ -720,3 +720,19 @@ def test_simulated_image_range_and_dtype():
     img = simulate_sensor(flat, g, peak=0.5, saturated=[4])  # 4 x 0.5 saturates
     assert img.shape == (1, 30, 30) and img.dtype == torch.float32
     assert float(img.max()) == 1.0 and float(window(img[0], 0).max()) < 0.5
+
+
+def test_two_nodes_average_a_quadratic_gradient_exactly():
+    """Coma has a quadratic gradient: a 2 x 2 Gauss-Legendre rule gives its mean
+    over a full sub-aperture exactly, which is not the gradient at the centre."""
+    g = LensletGeometry(0.1, 5.0, 10.0, (6, 6), 0.6)
+    eye = Wavefront.from_zernike({(3, 1): 0.05}, pupil_mm=0.6)
+    slopes, _ = mean_slopes(eye, g, samples=2)
+    k = g.index(1, 1)  # centre (-0.15, 0.15): fully lit
+    x0, y0 = (float(v) for v in g.lenslet_mm()[k])
+    dense = (torch.arange(400, dtype=torch.float64) + 0.5) / 400 - 0.5
+    X, Y = torch.meshgrid(dense * 0.1 + x0, dense * 0.1 + y0, indexing="ij")
+    gx, gy = eye.gradient(X.flatten(), Y.flatten())
+    assert slopes[k].tolist() == pytest.approx([float(gx.mean()), float(gy.mean())], abs=1e-6)
+    cx, cy = eye.gradient(torch.tensor([x0]), torch.tensor([y0]))
+    assert abs(float(slopes[k, 0] - cx)) > 1e-3
