@@ -34,9 +34,11 @@ def test_after_it_a_convolution_faults_in_no_fresh_pages():
     r = subprocess.run([sys.executable, "-c", _CHILD], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     default, kept = map(float, r.stdout.split())
-    # 3 x 308^2 floats and their spectra: about 1,500 fresh 4 kB pages a call by default,
-    # about 20 (small blocks) once freed memory is kept.
-    assert default > 500 and kept < default / 20, (default, kept)
+    # The batch, its spectra and the results span about 1,500 pages of 4 kB. Once freed
+    # memory is kept, a call faults in about 20 (small blocks). glibc's defaults vary
+    # with its history of frees: 1,500 a call in most runs here, 90 in one, so only
+    # the kept case is asserted.
+    assert kept < 100, (default, kept)
 
 
 def test_without_mallopt_it_changes_nothing_and_says_so(monkeypatch):
