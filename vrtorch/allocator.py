@@ -5,8 +5,9 @@ batches, spectra, crops of a few MB each). glibc returns such blocks to the
 system (``mmap``/``munmap``, and trimming the heap), so every new one starts
 on fresh pages, and the page faults cost as much as the FFTs: one 512x512 RGB
 convolution took 15-22 ms with the defaults and 6-8 ms with freed memory
-kept (``docs/benchmarks.md``). ``keep_freed_memory`` changes two process-wide
-malloc settings; the CLI calls it, a library user calls it once at the start.
+kept (README.md, "How it renders"; ``docs/training_data.md``).
+``keep_freed_memory`` changes two process-wide malloc settings; the CLI calls
+it, a library user calls it once at the start.
 """
 from __future__ import annotations
 
