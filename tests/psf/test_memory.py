@@ -1,6 +1,7 @@
 """The memory estimate psf_stack checks before allocating: an upper bound on the
 measured peak, not far above it, and a refusal that names what fits."""
 import json
+import os
 import subprocess
 import sys
 import textwrap
@@ -64,8 +65,15 @@ def test_estimate_bounds_the_measured_peak_within_2_5x(cfg):
     """Peak resident memory of a fresh process (after a warm-up call) against the
     estimate; the allocator's slack allows the measured peak 25% over it."""
     cfg = {"pupil_mm": 6.0, "dtype": "float64", **cfg}
+    # The estimate counts what the code holds at once; glibc's heuristics (a threshold for
+    # mmap that moves as blocks are freed, one heap per thread) keep freed blocks mapped by
+    # amounts that vary from run to run: 0.93x to 1.32x of the estimate here, on one CI run.
+    # A fixed threshold and one heap return every large block when it is freed, so the
+    # peak measured is what the code holds.
+    tunables = "glibc.malloc.mmap_threshold=1048576:glibc.malloc.arena_max=1"
+    env = {**os.environ, "GLIBC_TUNABLES": ":".join(filter(None, [os.environ.get("GLIBC_TUNABLES"), tunables]))}
     r = subprocess.run([sys.executable, "-c", _CHILD, json.dumps(cfg)], capture_output=True,
-                       text=True, timeout=600)
+                       text=True, timeout=600, env=env)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout.strip().splitlines()[-1])
     measured, estimate = out["measured"], out["estimate"]
