@@ -396,6 +396,13 @@ def test_depth_jumps_are_steps_of_more_than_the_threshold_on_either_axis_per_ima
     assert has_depth_jumps(t, 0.49).tolist() == [True, True, True]
 
 
+def test_a_slope_spanning_many_thresholds_in_small_steps_has_no_jumps():
+    ramp = torch.arange(40, dtype=torch.float32).reshape(1, 1, 5, 8) / 8  # steps 1/8 and 1 (exact)
+    assert has_depth_jumps(ramp, 1.0).tolist() == [False]  # spread 4.875: every neighbour checked
+    assert has_depth_jumps(ramp, 0.99).tolist() == [True]
+    assert has_depth_jumps(ramp, 4.875).tolist() == [False]
+
+
 def test_exact_kernels_fix_each_layers_radius_path_and_the_psf_channels():
     plan = hand_plan()
     delta = torch.zeros(3, 9, 9)

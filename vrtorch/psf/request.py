@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import MISSING, asdict, dataclass, fields, replace
+from dataclasses import MISSING, dataclass, fields, replace
 
 import torch
 
@@ -180,7 +180,9 @@ class PSFRequest:
 
     # ---------------------------------------------------------------- naming
     def to_dict(self) -> dict:
-        return {k: _canonical(v) for k, v in asdict(self).items()}
+        # Not dataclasses.asdict: its deep copy of every tuple was most of key()'s
+        # time; the fields are numbers, strings and tuples of them.
+        return {f.name: _canonical(getattr(self, f.name)) for f in fields(self)}
 
     def to_json(self) -> str:
         """Canonical JSON (sorted keys, no spaces): equal requests give equal text."""

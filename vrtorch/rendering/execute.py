@@ -85,17 +85,15 @@ def execute(plan: RenderPlan, image: Tensor, depth_m: Tensor, psfs) -> RenderRes
         jobs.append(ConvJob(data, kernels[k], kernel_id=k))
         where.append((b, s, k, (origin[0] + y0, origin[0] + y1, origin[1] + x0, origin[1] + x1)))
 
-    whole: list[ConvJob] = []  # jobs of images on one layer: colour only
     for b in range(B):
         present = [layer.index for layer in plan.layers if b in layer.images]
         if not plan.occlusion[b] and len(present) == 1:
             # The whole image on one layer (a plane on it): weight 1 everywhere, so
             # its coverage blurs to the kernel's sum wherever the image is, and only
-            # the colour needs a convolution.
+            # the colour needs a convolution (_composite knows it by its channels).
             hide_zones.append(None)
             k = present[0]
             jobs.append(ConvJob(padded[b], kernels[k], kernel_id=k))
-            whole.append(jobs[-1])
             where.append((b, k, k, (0, padded.shape[-2], 0, padded.shape[-1])))
             continue
         if not plan.occlusion[b]:
@@ -143,21 +141,21 @@ def execute(plan: RenderPlan, image: Tensor, depth_m: Tensor, psfs) -> RenderRes
 
     t0 = time.perf_counter()
     convolve_jobs(jobs, memory_bytes=plan.memory_bytes, lowres_radius=plan.lowres_radius)
-    for job in whole:
-        cover = job.kernel.sum(dim=(-2, -1))[:, None, None].expand(pc, *job.out.shape[-2:])
-        job.out = torch.cat([job.out, cover])
     convolve_seconds = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    out, cover_all = _composite(jobs, where, hide_zones, padded, pc, C)
+    window = (slice(None), slice(margin, margin + H), slice(margin, margin + W))
+    images, covers = [], []
+    for colour, cover in _composite(jobs, where, hide_zones, padded, pc, C):
+        # Accumulated coverage is 1 for opaque content; short of it (PSF crops, thin
+        # fill bands) would darken, above it (layers added on smooth surfaces) would
+        # brighten. Dividing by it removes both; its minimum is reported.
+        cover = cover[window] if cover.shape[-1] > 1 else cover  # (pc, 1, 1): a kernel's sums
+        images.append(colour[window] / cover.clamp_min(1e-6))
+        covers.append(cover.detach().amin())
     lobe = _negative_lobe(jobs, C, scale)
-    out = out[..., margin:margin + H, margin:margin + W]
-    cover_all = cover_all[..., margin:margin + H, margin:margin + W]
-    # Accumulated coverage is 1 for opaque content; short of it (PSF crops, thin fill
-    # bands) would darken, above it (layers added on smooth surfaces) would brighten.
-    # Dividing by it removes both; its minimum is reported.
-    min_cover = float(cover_all.detach().min())
-    out = out / cover_all.clamp_min(1e-6)
+    min_cover = float(torch.stack(covers).min())
+    out = torch.stack(images)
     if float(image.detach().min()) >= 0:
         # Light is not negative: FFT rounding's tiny negative lobes (measured
         # and reported as negative_lobe) are clamped away.
@@ -181,41 +179,52 @@ def execute(plan: RenderPlan, image: Tensor, depth_m: Tensor, psfs) -> RenderRes
     return RenderResult(out, report)
 
 
-def _composite(jobs, where, hide_zones, padded, pc: int, C: int):
-    """Far-to-near compositing of the convolved crops: (colour, coverage).
+def _composite(jobs, where, hide_zones, padded, pc: int, C: int) -> list[tuple[Tensor, Tensor]]:
+    """Far-to-near compositing of the convolved crops: per image, (colour,
+    coverage) at the padded size.
 
     In images without depth jumps every crop adds. Elsewhere a slab's twins
     (its shares of two layers) add on the union of their boxes, and the slab
     goes 'over' what is behind it, weighted by the hide zone (1 near depth
-    jumps, falling to 0 on continuous surfaces, where it adds)."""
-    B = padded.shape[0]
-    out = torch.zeros_like(padded)
-    cover_all = torch.zeros((B, pc) + padded.shape[-2:], dtype=padded.dtype, device=padded.device)
-    groups: dict[tuple[int, int], list] = {}
+    jumps, falling to 0 on continuous surfaces, where it adds). An image on one
+    layer is its one job's colour (only C channels convolved), and its coverage
+    the kernel's sums, (pc, 1, 1)."""
+    per_image: dict[int, dict[int, list]] = {}
     for job, (b, s, _, box) in zip(jobs, where):
-        groups.setdefault((b, s), []).append((job, box))
-    for (b, _), parts in sorted(groups.items(), key=lambda g: g[0]):  # far (small s) first
-        if hide_zones[b] is None:  # continuous surfaces: layers add
-            for job, (y0, y1, x0, x1) in parts:
-                box = (b, slice(None), slice(y0, y1), slice(x0, x1))
-                out[box] = out[box] + job.out[:C]
-                cover_all[box] = cover_all[box] + job.out[C:].clamp(0, 1)
+        per_image.setdefault(b, {}).setdefault(s, []).append((job, box))
+    done = []
+    for b in range(padded.shape[0]):
+        slabs = per_image.get(b, {})
+        parts = next(iter(slabs.values()), [])
+        if len(slabs) == 1 and len(parts) == 1 and parts[0][0].out.shape[0] == C:
+            job = parts[0][0]
+            done.append((job.out, job.kernel.sum(dim=(-2, -1)).clamp(0, 1)[:, None, None]))
             continue
-        y0, x0 = min(box[0] for _, box in parts), min(box[2] for _, box in parts)
-        y1, x1 = max(box[1] for _, box in parts), max(box[3] for _, box in parts)
-        colour = out.new_zeros((C, y1 - y0, x1 - x0))
-        alpha = out.new_zeros((pc, y1 - y0, x1 - x0))
-        for job, (py0, py1, px0, px1) in parts:
-            sub = (slice(None), slice(py0 - y0, py1 - y0), slice(px0 - x0, px1 - x0))
-            colour[sub] = colour[sub] + job.out[:C]
-            alpha[sub] = alpha[sub] + job.out[C:].clamp(0, 1)
-        # Twins blurred differently can sum above 1 on a continuous surface (the
-        # normalisation handles that); as an occluder a slab hides at most all.
-        keep = 1 - alpha.clamp(max=1) * hide_zones[b][y0:y1, x0:x1]
-        box = (b, slice(None), slice(y0, y1), slice(x0, x1))
-        out[box] = colour + keep * out[box].clone()
-        cover_all[box] = alpha + keep * cover_all[box].clone()
-    return out, cover_all
+        out = padded.new_zeros(padded.shape[1:])
+        cover_all = padded.new_zeros((pc,) + padded.shape[-2:])
+        for _, parts in sorted(slabs.items()):  # far (small s) first
+            if hide_zones[b] is None:  # continuous surfaces: layers add
+                for job, (y0, y1, x0, x1) in parts:
+                    box = (slice(None), slice(y0, y1), slice(x0, x1))
+                    out[box] = out[box] + job.out[:C]
+                    cover_all[box] = cover_all[box] + job.out[C:].clamp(0, 1)
+                continue
+            y0, x0 = min(box[0] for _, box in parts), min(box[2] for _, box in parts)
+            y1, x1 = max(box[1] for _, box in parts), max(box[3] for _, box in parts)
+            colour = out.new_zeros((C, y1 - y0, x1 - x0))
+            alpha = out.new_zeros((pc, y1 - y0, x1 - x0))
+            for job, (py0, py1, px0, px1) in parts:
+                sub = (slice(None), slice(py0 - y0, py1 - y0), slice(px0 - x0, px1 - x0))
+                colour[sub] = colour[sub] + job.out[:C]
+                alpha[sub] = alpha[sub] + job.out[C:].clamp(0, 1)
+            # Twins blurred differently can sum above 1 on a continuous surface (the
+            # normalisation handles that); as an occluder a slab hides at most all.
+            keep = 1 - alpha.clamp(max=1) * hide_zones[b][y0:y1, x0:x1]
+            box = (slice(None), slice(y0, y1), slice(x0, x1))
+            out[box] = colour + keep * out[box].clone()
+            cover_all[box] = alpha + keep * cover_all[box].clone()
+        done.append((out, cover_all))
+    return done
 
 
 def _negative_lobe(jobs, C: int, scale: float) -> float:
@@ -226,8 +235,9 @@ def _negative_lobe(jobs, C: int, scale: float) -> float:
     the output clamps (colour, for non-negative input)."""
     if not jobs:
         return 0.0
-    mins = torch.stack([torch.stack([job.out[:C].detach().amin() * scale, job.out[C:].detach().amin()])
-                        for job in jobs])
+    # A whole-image job convolves colour only (its coverage is its kernel's exact sums).
+    mins = torch.stack([job.out[:C].detach().amin() * scale for job in jobs]
+                       + [job.out[C:].detach().amin() for job in jobs if job.out.shape[0] > C])
     return min(0.0, float(mins.min()))
 
 

@@ -238,6 +238,9 @@ class RenderPlan:
 def has_depth_jumps(t: Tensor, jump: float) -> Tensor:
     """(B,) whether any two neighbouring pixels of (B, 1, H, W) layer
     coordinates differ by more than ``jump`` (where occlusion acts)."""
+    lo, hi = torch.aminmax(t.flatten(1), dim=1)
+    if bool((hi - lo <= jump).all()):  # no two pixels differ by more (a plane, a gentle slope)
+        return torch.zeros(t.shape[0], dtype=torch.bool, device=t.device)
     dx = ((t[..., :, 1:] - t[..., :, :-1]).abs() > jump).flatten(1).any(1)
     dy = ((t[..., 1:, :] - t[..., :-1, :]).abs() > jump).flatten(1).any(1)
     return dx | dy
