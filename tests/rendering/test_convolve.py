@@ -140,6 +140,27 @@ def test_every_path_is_the_true_convolution_over_the_window(k, dtype, path):
         torch.testing.assert_close(job.out[c].double(), torch.from_numpy(want), rtol=0, atol=tol)
 
 
+@pytest.mark.parametrize("k,dtype,path", [(1, torch.float64, "copy"), (3, torch.float64, "direct"),
+                                          (9, torch.float64, "fft"), (7, torch.float32, "direct"),
+                                          (9, torch.float32, "fft"), (71, torch.float64, "fft/2")])
+def test_a_fanned_out_channel_is_the_same_as_its_copies_one_per_kernel_channel(k, dtype, path):
+    # Colour in 2 channels and a weight that each of the 2 kernel channels blurs: the
+    # weight is transformed once, and its 2 outputs are what 2 copies of it give.
+    g = torch.Generator().manual_seed(4)
+    data = torch.rand(3, 30, 34, generator=g, dtype=torch.float64).to(dtype)
+    kernel = asymmetric_kernel(k, ch=2).to(dtype)
+    if k == 1:
+        kernel = torch.ones(2, 1, 1, dtype=dtype)
+    fanned, copied = convolve_jobs([ConvJob(data, kernel, 0, fanout=2),
+                                    ConvJob(data[[0, 1, 2, 2]], kernel, 0)], lowres_radius=16)
+    assert fanned.path == copied.path == path and fanned.sources() == [0, 1, 2, 2]
+    assert fanned.out.shape == (4, 30, 34) and torch.equal(fanned.out, copied.out)
+    want = convolve2d(data[2].double().numpy(), kernel[1].double().numpy(), mode="same")
+    if path != "fft/2":  # the coarse grid's low-pass is tested on its own below
+        torch.testing.assert_close(fanned.out[3].double(), torch.from_numpy(want), rtol=0,
+                                   atol=1e-12 if dtype == torch.float64 else 1e-6)
+
+
 def test_a_point_keeps_its_energy_and_lands_where_the_kernel_puts_it():
     data = torch.zeros(1, 40, 40, dtype=torch.float64)
     data[0, 20, 18] = 2.0

@@ -69,14 +69,25 @@ def shrink_kernel(kernel: Tensor, f: int) -> Tensor:
 @dataclass
 class ConvJob:
     """One layer crop of one image to convolve. ``kernel_id`` names the PSF so
-    jobs sharing it share its transform; results land in ``out``."""
+    jobs sharing it share its transform; results land in ``out``.
+
+    Output channel o takes kernel channel ``o mod kc``. Each data channel gives
+    one output channel, except the last, which gives ``fanout``: a layer's
+    weight blurred by each channel's PSF (its coverage) is transformed once,
+    not once per channel."""
 
     data: Tensor  # (ch, h, w)
-    kernel: Tensor  # (kc, k, k), ch a multiple of kc: data channel c takes kernel channel c mod kc
+    kernel: Tensor  # (kc, k, k); the ch - 1 + fanout output channels a multiple of kc
     kernel_id: object
+    fanout: int = 1
     path: str = ""  # set by convolve_jobs: "fft", "fft/2", "fft/4", ..., "direct" or "copy"
     seconds: float = 0.0
     out: Tensor | None = field(default=None, repr=False)
+
+    def sources(self) -> list[int]:
+        """The data channel of each output channel."""
+        ch = self.data.shape[0]
+        return list(range(ch - 1)) + [ch - 1] * self.fanout
 
 
 def lowres_factor(radius: int, lowres_radius: int | None) -> int:
@@ -117,11 +128,12 @@ def fft_shape(h: int, w: int, radius: int, factor: int = 1) -> tuple[int, int]:
 
 
 def _direct(job: ConvJob) -> Tensor:
-    ch = job.data.shape[0]
+    data = job.data if job.fanout == 1 else job.data[job.sources()]
+    ch = data.shape[0]
     k = job.kernel.shape[-1]
     # conv2d correlates; flipping the kernel makes it a convolution.
     weight = _tiled(job.kernel.flip(-1, -2), ch)[:, None]
-    data = job.data[None]
+    data = data[None]
     if data.dtype == torch.float32:  # oneDNN's fast depthwise kernels want channels-last
         data = data.contiguous(memory_format=torch.channels_last)
     return F.conv2d(data, weight, padding=k // 2, groups=ch)[0].contiguous()
@@ -133,7 +145,7 @@ def _shrink(job: ConvJob, f: int) -> ConvJob:
     ch, h, w = job.data.shape
     data = F.pad(job.data, (0, -w % f, 0, -h % f))
     small = F.avg_pool2d(data[None], f)[0]
-    return ConvJob(small, shrink_kernel(job.kernel, f), (job.kernel_id, f))
+    return ConvJob(small, shrink_kernel(job.kernel, f), (job.kernel_id, f), fanout=job.fanout)
 
 
 def convolve_jobs(jobs: list[ConvJob], *, memory_bytes: int = 1 << 30,
@@ -153,7 +165,7 @@ def convolve_jobs(jobs: list[ConvJob], *, memory_bytes: int = 1 << 30,
         job.path = conv_path(job.kernel.shape[-1], is_delta(job.kernel), lowres_radius, job.data.dtype)
         t0 = time.perf_counter()
         if job.path == "copy":
-            job.out = job.data.clone()
+            job.out = job.data.clone() if job.fanout == 1 else job.data[job.sources()]
         elif job.path == "direct":
             job.out = _direct(job)
         else:
@@ -173,11 +185,12 @@ def convolve_jobs(jobs: list[ConvJob], *, memory_bytes: int = 1 << 30,
         chunk: list[ConvJob] = []
         channels = 0
         for job in group:
-            if chunk and channels + job.data.shape[0] > budget:
+            outputs = len(job.sources())
+            if chunk and channels + outputs > budget:
                 _fft_chunk(chunk, n1, n2, spectra)
                 chunk, channels = [], 0
             chunk.append(job)
-            channels += job.data.shape[0]
+            channels += outputs
         _fft_chunk(chunk, n1, n2, spectra)
     for job, work, f in shrunk:
         t0 = time.perf_counter()
@@ -196,9 +209,10 @@ def _tiled(t: Tensor, ch: int) -> Tensor:
     return t.expand(ch, *t.shape[1:]) if t.shape[0] == 1 else t.repeat(ch // t.shape[0], *[1] * (t.ndim - 1))
 
 
-def _convolve_spectra(batch: Tensor, kernels: list[Tensor], n1: int, n2: int) -> Tensor:
-    """``irfft2(rfft2(batch) * kernels)`` for (N, n1, n2) channels and their
-    kernel spectra, one (ch, n1, n2 // 2 + 1) tensor per job in batch order.
+def _convolve_spectra(batch: Tensor, kernels: list[list[Tensor]], n1: int, n2: int) -> Tensor:
+    """``irfft2(rfft2(batch[i]) * k)`` for (N, n1, n2) channels and, for each
+    channel i, the (n1, n2 // 2 + 1) kernel spectra ``k`` in ``kernels[i]``
+    (one output channel each), in order.
     On the CPU one channel at a time: MKL's batched FFTs vectorise across the
     batch, and a product vectorises by position, so a channel's result would
     change in its last bits with what shares its chunk, and a render would
@@ -207,10 +221,14 @@ def _convolve_spectra(batch: Tensor, kernels: list[Tensor], n1: int, n2: int) ->
     and n2 are multiples of 4). (Not written in place with ``out=``: that
     does not support autograd.)"""
     if batch.device.type != "cpu":
-        return torch.fft.irfft2(torch.fft.rfft2(batch) * torch.cat(kernels), s=(n1, n2))
-    per_channel = [k for spectra in kernels for k in spectra.split(1)]
-    return torch.cat([torch.fft.irfft2(torch.fft.rfft2(x) * k, s=(n1, n2))
-                      for x, k in zip(batch.split(1), per_channel)])
+        rows = torch.tensor([i for i, ks in enumerate(kernels) for _ in ks], device=batch.device)
+        flat = torch.stack([k for ks in kernels for k in ks])
+        return torch.fft.irfft2(torch.fft.rfft2(batch)[rows] * flat, s=(n1, n2))
+    out = []
+    for x, ks in zip(batch.split(1), kernels):
+        spectrum = torch.fft.rfft2(x)
+        out.extend(torch.fft.irfft2(spectrum * k, s=(n1, n2)) for k in ks)
+    return torch.cat(out)
 
 
 def _kernel_spectrum(kernel: Tensor, n1: int, n2: int) -> Tensor:
@@ -236,7 +254,11 @@ def _fft_chunk(chunk: list[ConvJob], n1: int, n2: int, spectra: dict) -> None:
         batch[row:row + ch, :h, :w] = job.data
         if job.kernel_id not in spectra:
             spectra[job.kernel_id] = _kernel_spectrum(job.kernel, n1, n2)
-        kernels.append(_tiled(spectra[job.kernel_id], ch))
+        spectrum = spectra[job.kernel_id]  # views, not copies tiled to the channels
+        per_row = [[] for _ in range(ch)]
+        for o, c in enumerate(job.sources()):
+            per_row[c].append(spectrum[o % spectrum.shape[0]])
+        kernels.extend(per_row)
         row += ch
     out = _convolve_spectra(batch, kernels, n1, n2)
     elapsed = time.perf_counter() - t0
@@ -244,7 +266,8 @@ def _fft_chunk(chunk: list[ConvJob], n1: int, n2: int, spectra: dict) -> None:
     row = 0
     for job in chunk:
         ch, h, w = job.data.shape
-        job.out = out[row:row + ch, :h, :w]
+        outputs = len(job.sources())
+        job.out = out[row:row + outputs, :h, :w]
         job.seconds = elapsed * (ch * h * w) / area
         job.path = "fft"
-        row += ch
+        row += outputs

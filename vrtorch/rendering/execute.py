@@ -77,12 +77,13 @@ def execute(plan: RenderPlan, image: Tensor, depth_m: Tensor, psfs) -> RenderRes
     jobs: list[ConvJob] = []
     where: list[tuple[int, int, int, tuple[int, int, int, int]]] = []  # (image, slab, layer, box)
 
-    def add_job(b, s, k, premult, cover, origin):
-        """Queue the convolution of one layer's share of (premultiplied colour, coverage)."""
-        y0, y1, x0, x1 = bounding_box(cover > 0, radius[k])
-        data = torch.cat([premult, cover.expand(pc, -1, -1)])[:, y0:y1, x0:x1]
-        # The kernel's channels serve colour and coverage alike (ConvJob tiles them).
-        jobs.append(ConvJob(data, kernels[k], kernel_id=k))
+    def add_job(b, s, k, premult, cover, origin, box=None):
+        """Queue the convolution of one layer's share of (premultiplied colour,
+        coverage) in ``box`` (default: where the coverage is, grown by the PSF)."""
+        y0, y1, x0, x1 = box or bounding_box(cover > 0, radius[k])
+        data = torch.cat([premult[:, y0:y1, x0:x1], cover[None, y0:y1, x0:x1]])
+        # Colour channel c takes the kernel's channel c mod pc; the coverage, each channel's.
+        jobs.append(ConvJob(data, kernels[k], kernel_id=k, fanout=pc))
         where.append((b, s, k, (origin[0] + y0, origin[0] + y1, origin[1] + x0, origin[1] + x1)))
 
     for b in range(B):
@@ -103,7 +104,8 @@ def execute(plan: RenderPlan, image: Tensor, depth_m: Tensor, psfs) -> RenderRes
                 w = layer_weight(t_pad[b, 0], k, soft)
                 y0, y1, x0, x1 = bounding_box(w > 0, radius[k])
                 w_r = w[y0:y1, x0:x1]
-                add_job(b, k, k, w_r * padded[b, :, y0:y1, x0:x1], w_r, (y0, x0))
+                # The box already holds the weight grown by the PSF: add_job's own is the same.
+                add_job(b, k, k, w_r * padded[b, :, y0:y1, x0:x1], w_r, (y0, x0), (0, y1 - y0, 0, x1 - x0))
             continue
         fill_zone, hide_zone = occlusion_zone(t_pad[b, 0], plan.jump_layers, 2 * margin + 1)
         hide_zones.append(hide_zone)

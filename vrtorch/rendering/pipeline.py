@@ -15,9 +15,10 @@ from torch import Tensor
 
 from vrtorch.errors import ArgumentError
 from vrtorch.psf import PSFCache, PSFStack, as_wavefront, build_requests
+from vrtorch.psf.build import PSFTooWideError
 from vrtorch.rendering.execute import execute
 from vrtorch.rendering.inputs import check_inputs
-from vrtorch.rendering.plan import RenderPlan, plan_render, stack_kernels
+from vrtorch.rendering.plan import RenderPlan, plan_render, stack_kernels, with_fov
 from vrtorch.rendering.report import RenderResult
 from vrtorch.rendering.settings import DEFAULT_MEMORY_BYTES
 from vrtorch.rendering.warp import WarpPlan, execute_warp
@@ -89,7 +90,7 @@ def render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float, accommodat
                     assignment=assignment, generator=generator, memory_bytes=memory_bytes)
     if isinstance(optics, (list, tuple)):
         return _render_each(image, depth_m, list(optics), settings, psf_cache, t_start)
-    plan = plan_render(image, depth_m, optics, **settings)
+    plan = plan_render(image, depth_m, optics, **settings, psf_bounds=False)
     return render_plan(plan, image, depth_m, optics, pupil_mm=pupil_mm, psf_cache=psf_cache,
                        t_start=t_start)
 
@@ -114,7 +115,7 @@ def _render_each(image: Tensor, depth_m: Tensor, optics: list, settings: dict,
     draw = None if generator is None else int(torch.randint(2 ** 62, (1,), generator=generator))
     plans = [plan_render(image[b:b + 1], depth_m[b:b + 1], optics[b], accommodation=focus[b],
                          generator=None if draw is None else torch.Generator().manual_seed(draw),
-                         **settings)
+                         **settings, psf_bounds=False)
              for b in range(B)]
     if settings["quality"] == "reference":  # no PSFs to share: each image warped alone
         done = [execute_warp(plan, image[b:b + 1], depth_m[b:b + 1], optics[b],
@@ -192,10 +193,11 @@ def plan_psfs_many(plans, optics, pupil_mm: float | None = None,
             else:
                 pending.append(i)
     requests = [plans[i].psf_request for i in pending]
-    if psf_cache is None:
-        for i, stack in zip(pending, build_requests(requests)):
-            out[i] = (stack, 0)
-    elif pending:
-        for i, found in zip(pending, psf_cache.lookup_many(requests)):
-            out[i] = found
+    try:
+        found = build_requests(requests) if psf_cache is None else psf_cache.lookup_many(requests)
+    except PSFTooWideError as e:  # plans made without their PSFs' bounds meet it here
+        _, _, _, W = plans[pending[0]].shape
+        raise with_fov(e, W, plans[pending[0]].pixel_arcmin) from None
+    for i, f in zip(pending, found):
+        out[i] = (f, 0) if psf_cache is None else f
     return out

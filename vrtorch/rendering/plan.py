@@ -279,7 +279,7 @@ def plan_render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float,
                 layer_spacing: float | None = None, method: str | None = None,
                 channels: str | None = None, quality: str = "default",
                 assignment: str = "soft", generator: torch.Generator | None = None,
-                memory_bytes: int = DEFAULT_MEMORY_BYTES) -> RenderPlan | WarpPlan:
+                memory_bytes: int = DEFAULT_MEMORY_BYTES, psf_bounds: bool = True) -> RenderPlan | WarpPlan:
     """Decide a render (arguments as :func:`vrtorch.render`); nothing is blurred.
 
     With ``quality="reference"`` the plan is a
@@ -289,7 +289,9 @@ def plan_render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float,
     Only the depth map and the image's shape, dtype and device are read. With
     a ``Wavefront`` or ``ThinLens``, PSF sizes are upper bounds (each slice's
     geometric window) until :meth:`RenderPlan.with_kernels`; with a prepared
-    ``PSFStack`` they are exact.
+    ``PSFStack`` they are exact. ``psf_bounds=False`` leaves them out (radius
+    0 until ``with_kernels``): ``render`` builds the PSFs next, whose own
+    sizes are exact, so tracing their bounds first would be work thrown away.
 
     >>> import vrtorch
     >>> scene = vrtorch.load_scene("builtin:room", width=160)
@@ -379,11 +381,9 @@ def plan_render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float,
                                 crop_energy=settings.crop_energy, dtype=image.dtype,
                                 device=image.device)
         try:
-            sizes = request.windows()
-        except PSFTooWideError as e:  # the caller gave a field of view, not a pitch
-            fov = 2 * math.degrees(math.atan(e.min_pixel_arcmin * ARCMIN_RAD * W / 2))
-            raise PSFTooWideError(f"{e}, i.e. fov_deg >= {fov:.3g} over {W} px (got {fov_deg:g})",
-                                  e.min_pixel_arcmin) from None
+            sizes = request.windows() if psf_bounds else [None] * len(ks)
+        except PSFTooWideError as e:
+            raise with_fov(e, W, pixel_arcmin) from None
     layers = []
     for i, k in enumerate(ks):
         present = tuple(b for b in range(B) if boxes[b, i, 0] >= 0)
@@ -400,9 +400,20 @@ def plan_render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float,
                       psf_request=request)
     if isinstance(optics, PSFStack):
         return plan.with_kernels(stack_kernels(plan, stack))
+    if not psf_bounds:
+        return plan  # sizes and paths come with the kernels
     return replace(plan, layers=tuple(
         replace(layer, path=conv_path(layer.psf_size, False, plan.lowres_radius, image.dtype))
         for layer in layers))
+
+
+def with_fov(error: PSFTooWideError, width: int, pixel_arcmin: float) -> PSFTooWideError:
+    """``error`` with the field of view it asks for: a render's caller gives a
+    field of view over ``width`` pixels, not a pitch."""
+    def fov(arcmin):
+        return 2 * math.degrees(math.atan(arcmin * ARCMIN_RAD * width / 2))
+    return PSFTooWideError(f"{error}, i.e. fov_deg >= {fov(error.min_pixel_arcmin):.3g} over {width} px "
+                           f"(got {fov(pixel_arcmin):g})", error.min_pixel_arcmin)
 
 
 def _reference_plan(image, depth_m, optics, *, layer_spacing, method, assignment, generator,
