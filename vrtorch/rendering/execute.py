@@ -23,8 +23,8 @@ from vrtorch.errors import ArgumentError, ShapeError
 from vrtorch.psf.stack import PSFStack
 from vrtorch.rendering.convolve import ConvJob, convolve_jobs, fft_shape, lowres_factor
 from vrtorch.rendering.inputs import check_inputs, proximity_map, unscale, work_scale
-from vrtorch.rendering.layers import (bounding_box, layer_coordinate, layer_weight, occlusion_fill,
-                                      occlusion_zone, slab_coordinate)
+from vrtorch.rendering.layers import (bounding_box, layer_census, layer_coordinate, layer_weight,
+                                      occlusion_fill, occlusion_zone, slab_coordinate)
 from vrtorch.rendering.plan import RenderPlan, request_kernels
 from vrtorch.rendering.report import LayerReport, RenderReport, RenderResult
 
@@ -100,11 +100,15 @@ def execute(plan: RenderPlan, image: Tensor, depth_m: Tensor, psfs) -> RenderRes
         if not plan.occlusion[b]:
             # A continuous surface: its layers add, so each is one job with its weights.
             hide_zones.append(None)
+            # Where each layer is in the padded frame, all layers in one census; a
+            # layer's weight is then computed in its box only (grown by its PSF).
+            ks, _, boxes = layer_census(t_pad[b:b + 1], soft, pixels=False)
+            Hp, Wp = t_pad.shape[-2:]
             for k in present:
-                w = layer_weight(t_pad[b, 0], k, soft)
-                y0, y1, x0, x1 = bounding_box(w > 0, radius[k])
-                w_r = w[y0:y1, x0:x1]
-                # The box already holds the weight grown by the PSF: add_job's own is the same.
+                y0, y1, x0, x1 = boxes[0, ks.index(k)].tolist()
+                r = radius[k]
+                y0, y1, x0, x1 = max(0, y0 - r), min(Hp, y1 + r), max(0, x0 - r), min(Wp, x1 + r)
+                w_r = layer_weight(t_pad[b, 0, y0:y1, x0:x1], k, soft)
                 add_job(b, k, k, w_r * padded[b, :, y0:y1, x0:x1], w_r, (y0, x0), (0, y1 - y0, 0, x1 - x0))
             continue
         fill_zone, hide_zone = occlusion_zone(t_pad[b, 0], plan.jump_layers, 2 * margin + 1)

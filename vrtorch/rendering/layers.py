@@ -37,7 +37,7 @@ def layer_coordinate(proximity: Tensor, anchor: float, spacing: float) -> Tensor
     return (proximity - anchor) / spacing
 
 
-def layer_census(t: Tensor, soft: bool) -> tuple[list[int], Tensor, Tensor]:
+def layer_census(t: Tensor, soft: bool, *, pixels: bool = True) -> tuple[list[int], Tensor | None, Tensor]:
     """Which layers receive weight, how much, and where, in one pass.
 
     Args:
@@ -47,6 +47,7 @@ def layer_census(t: Tensor, soft: bool) -> tuple[list[int], Tensor, Tensor]:
         ``(ks, pixels, boxes)``: the used layer indices, ascending; (B, n)
         the summed weight of each in each image; (B, n, 4) the box
         ``(y0, y1, x0, x1)`` of its weighted pixels (``-1`` where it has none).
+        ``pixels=False`` leaves the sums out (None): boxes only.
         Soft layer k receives ``1 - (t - k)`` from pixels with floor(t) = k and
         ``t - (k - 1)`` from those with floor(t) = k - 1 (only where t > k - 1).
     """
@@ -56,40 +57,42 @@ def layer_census(t: Tensor, soft: bool) -> tuple[list[int], Tensor, Tensor]:
     if k0 == k1 and not (soft and bool((t > base).any())):
         # Every pixel wholly on layer k0 (a plane on a layer, as a training pair's):
         # what the general count below gives, without its passes over the pixels.
-        pixels = torch.full((B, 1), float(H * W), dtype=t.dtype, device=t.device)
-        boxes = torch.tensor([0, H, 0, W], device=t.device).expand(B, 1, 4)
-        return [k0], pixels, boxes
+        sums = torch.full((B, 1), float(H * W), dtype=t.dtype, device=t.device) if pixels else None
+        return [k0], sums, torch.tensor([0, H, 0, W], device=t.device).expand(B, 1, 4)
     n = k1 - k0 + 2  # layers k0 .. k1 + 1 (the upper twin of the top floor)
     frac = t - base
-    # One pass per layer over the pixels (bool masks, and one product for the weights):
-    # layer k holds the pixels whose floor is k, and for soft layers the upper twins of
-    # those whose floor is k - 1. For a tilted 512 x 512 plane on 8 layers these passes
-    # take a quarter of the time of scatters into (layer, row) and (layer, column) bins.
+    # One pass per layer over the pixels: layer k holds the pixels whose floor is k,
+    # and for soft layers the upper twins of those whose floor is k - 1. A max over a
+    # uint8 view reduces rows 8x faster than ``any``. For a tilted 512 x 512 plane on 8
+    # layers (2 threads) this takes 2.1 ms, scatters into (layer, row) and (layer,
+    # column) bins 5 ms.
+    idx = (base - k0).to(torch.uint8 if n < 256 else torch.int32)
     up = frac > 0 if soft else None
-    pixels, in_row, in_col = [], [], []
+    sums, in_row, in_col = [], [], []
     below, lifted = None, None  # the floors of layer k - 1, and their fractions' sum
-    for k in range(k0, k1 + 2):
-        floor = base == k
+    for j in range(n):
+        floor = idx == j
         here = floor if below is None or up is None else floor | (below & up)
-        count = floor.sum((1, 2, 3)).to(t.dtype)
-        if soft:  # 1 - frac from its floors, frac from those below
-            own = (frac * floor).sum((1, 2, 3))
-            pixels.append(count - own + (0 if lifted is None else lifted))
-            lifted = own
-        else:
-            pixels.append(count)
-        in_row.append(here.any(-1)[:, 0])  # (B, H)
-        in_col.append(here.any(-2)[:, 0])  # (B, W)
+        if pixels:
+            count = floor.sum((1, 2, 3)).to(t.dtype)
+            if soft:  # 1 - frac from its floors, frac from those below
+                own = (frac * floor).sum((1, 2, 3))
+                sums.append(count - own + (0 if lifted is None else lifted))
+                lifted = own
+            else:
+                sums.append(count)
+        rows_cols = here.view(torch.uint8)[:, 0]
+        in_row.append(rows_cols.amax(-1))  # (B, H)
+        in_col.append(rows_cols.amax(-2))  # (B, W)
         below = floor
-    pixels = torch.stack(pixels, 1)
-    in_row, in_col = torch.stack(in_row, 1), torch.stack(in_col, 1)  # (B, n, H), (B, n, W)
+    in_row, in_col = torch.stack(in_row, 1) > 0, torch.stack(in_col, 1) > 0  # (B, n, H), (B, n, W)
     # First and last row (column) holding the layer: argmax gives the first maximum.
     boxes = torch.stack([in_row.int().argmax(-1), H - in_row.flip(-1).int().argmax(-1),
                          in_col.int().argmax(-1), W - in_col.flip(-1).int().argmax(-1)], dim=-1)
     present = in_row.any(-1)  # (B, n)
     used = torch.nonzero(present.any(0)).flatten()
     boxes = torch.where(present[:, used, None], boxes[:, used], -1)
-    return [k0 + int(i) for i in used.tolist()], pixels[:, used], boxes
+    return [k0 + int(i) for i in used.tolist()], torch.stack(sums, 1)[:, used] if pixels else None, boxes
 
 
 def layer_weight(t: Tensor, k: int, soft: bool) -> Tensor:

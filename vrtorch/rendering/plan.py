@@ -238,12 +238,16 @@ class RenderPlan:
 def has_depth_jumps(t: Tensor, jump: float) -> Tensor:
     """(B,) whether any two neighbouring pixels of (B, 1, H, W) layer
     coordinates differ by more than ``jump`` (where occlusion acts)."""
-    lo, hi = torch.aminmax(t.flatten(1), dim=1)
-    if bool((hi - lo <= jump).all()):  # no two pixels differ by more (a plane, a gentle slope)
-        return torch.zeros(t.shape[0], dtype=torch.bool, device=t.device)
-    dx = ((t[..., :, 1:] - t[..., :, :-1]).abs() > jump).flatten(1).any(1)
-    dy = ((t[..., 1:, :] - t[..., :-1, :]).abs() > jump).flatten(1).any(1)
-    return dx | dy
+    out = []
+    for image in t:  # whole-tensor reductions: along a dim they were 25x slower (CPU, B = 1)
+        lo, hi = torch.aminmax(image)
+        if bool(hi - lo <= jump):  # no two pixels differ by more (a plane, a gentle slope); the
+            # comparison in t's dtype, as the differences' below
+            out.append(False)
+            continue
+        dx = bool(((image[..., :, 1:] - image[..., :, :-1]).abs() > jump).any())
+        out.append(dx or bool(((image[..., 1:, :] - image[..., :-1, :]).abs() > jump).any()))
+    return torch.tensor(out, dtype=torch.bool, device=t.device)
 
 
 def _stack_grid(stack: PSFStack, pixel_arcmin: float) -> tuple[float, float]:
