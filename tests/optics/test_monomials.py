@@ -9,7 +9,7 @@ from vrtorch import Wavefront
 from vrtorch.errors import OpticsError
 from vrtorch.optics.monomials import MAX_ORDER, MonomialGradient, zernike_to_monomials
 from vrtorch.optics.zernike import nm_to_ansi, num_terms, zernike_basis, zernike_sum
-from vrtorch.psf.rays import ray_slopes
+from vrtorch.psf.rays import PupilProbe
 
 
 def test_low_orders_in_closed_form():
@@ -42,14 +42,16 @@ def test_differentiable_in_the_coefficients():
     assert gradcheck(lambda c: MonomialGradient(c)(x, 0.3 * x), (c.requires_grad_(True),))
 
 
-def test_ray_slopes_use_it_up_to_max_order_then_the_recursion():
-    eye = Wavefront.from_zernike({(2, 0): 0.5, (3, 1): 0.2}, pupil_mm=5.0)
-    x = torch.tensor([0.3, -1.2, 2.4], dtype=torch.float64)
-    y = torch.tensor([1.0, 0.4, -0.5], dtype=torch.float64)
-    for got, want in zip(ray_slopes(eye)(x, y), eye.gradient(x, y)):
-        assert torch.allclose(got, want, rtol=1e-13, atol=1e-15)
+def test_probe_slopes_use_it_up_to_max_order_then_the_recursion():
+    probe = PupilProbe(n=64)
+    eye = Wavefront.from_zernike({(2, 0): 0.5, (3, 1): 0.2, (6, -2): 0.05}, pupil_mm=5.0)
+    x, y = probe.x * eye.radius_mm, probe.y * eye.radius_mm  # mm, rim included
+    got = probe.slopes(eye)
+    for g, want in zip(got, eye.gradient(x, y)):
+        assert torch.allclose(g, want, rtol=1e-12, atol=1e-13)
+    assert torch.equal(probe.slopes(eye, MonomialGradient(eye.coefficients)), got)
     high = Wavefront.from_zernike({(MAX_ORDER + 1, 1): 0.01}, pupil_mm=5.0)
-    assert ray_slopes(high) == high.gradient
+    assert torch.equal(probe.slopes(high), torch.stack(high.gradient(x, y)))
     with pytest.raises(OpticsError, match="MAX_ORDER"):
         MonomialGradient(high.coefficients)
 

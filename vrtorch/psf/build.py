@@ -16,7 +16,8 @@ from vrtorch.optics.zernike import ansi_to_nm
 from vrtorch.psf.disk import disk_psfs, is_pure_defocus
 from vrtorch.psf.fourier import wave_psfs, wave_sampling
 from vrtorch.psf.memory import default_memory_limit, format_bytes, psf_stack_bytes
-from vrtorch.psf.rays import ray_extent_px, ray_extents_px, ray_psfs_many
+from vrtorch.optics.monomials import MAX_ORDER, MonomialGradient
+from vrtorch.psf.rays import PupilProbe, ray_extent_px, ray_extents_px, ray_psfs_many
 from vrtorch.psf.stack import ARCMIN_RAD, PSFStack
 
 __all__ = ["psf_stack", "psf_stacks", "as_wavefront", "slice_windows", "slice_ray_counts", "MAX_PSF_SIZE",
@@ -82,18 +83,20 @@ def _margin(wf: Wavefront, method: str, pitch_rad: float, min_wavelength_nm: flo
 
 
 def _support(wf: Wavefront, prox: torch.Tensor, accommodation: float, chroma: torch.Tensor,
-             pixel_arcmin: float, method: str, min_wavelength_nm: float, size):
+             pixel_arcmin: float, method: str, min_wavelength_nm: float, size, *,
+             probe: PupilProbe | None = None, gradient: MonomialGradient | None = None):
     """``(defocus, size, support, extents)``: (D, L) diopters added to M for
     each depth and wavelength (``P - A + R(lambda) - R(lambda_ref)``), the
     stack's width (``size`` checked, or the support), the width that holds
     every depth, and (D, L) the geometric extent of each in pixels, or None
-    for more than ``TRACE_ALL_MAX`` of them."""
+    for more than ``TRACE_ALL_MAX`` of them. ``probe`` and ``gradient``: as
+    :func:`~vrtorch.psf.rays.ray_extents_px`."""
     pitch = pixel_arcmin * ARCMIN_RAD
     defocus = (prox - accommodation)[:, None] + chroma[None, :]
     margin = _margin(wf, method, pitch, min_wavelength_nm)
     flat = defocus.reshape(-1)
     if flat.numel() <= TRACE_ALL_MAX:  # one trace gives the support and every window
-        extents = ray_extents_px(wf, flat, pitch * 1e3).reshape(defocus.shape)
+        extents = ray_extents_px(wf, flat, pitch * 1e3, probe=probe, gradient=gradient).reshape(defocus.shape)
         reach = float(extents.max())
     else:
         # Sized from the extreme depths (offsets are linear in defocus), so that a
@@ -212,7 +215,8 @@ def _trace(jobs: list, seed: int, stiles_crawford: bool, sampling: str) -> list[
         results = ray_psfs_many([jobs[e].wf for e, _ in picks], [jobs[e].defocus[idx] for e, idx in picks],
                                 [jobs[e].size for e, _ in picks], jobs[0].pitch * 1e3, rays=n, generator=g,
                                 stiles_crawford=stiles_crawford, sampling=sampling,
-                                windows=[[jobs[e].own[d] for d in idx] for e, idx in picks])
+                                windows=[[jobs[e].own[d] for d in idx] for e, idx in picks],
+                                gradients=[jobs[e].gradient for e, _ in picks])
         for (e, idx), (spectral, energy) in zip(picks, results):
             if len(idx) == len(jobs[e].slice_rays):  # every slice at one count: as traced
                 out[e] = (spectral, energy)
@@ -267,7 +271,8 @@ def psf_stacks(optics, proximities, pixel_arcmin: float, **kwargs) -> list[PSFSt
     if not optics:
         raise ArgumentError("optics: expected at least one Wavefront or ThinLens, got none")
     per_eye = _per_eye_proximities(proximities, len(optics))
-    jobs = [_prepare(o, p, pixel_arcmin, **kwargs) for o, p in zip(optics, per_eye)]
+    probe = PupilProbe()  # one set of sizing points (and their powers) for every eye
+    jobs = [_prepare(o, p, pixel_arcmin, **kwargs, probe=probe) for o, p in zip(optics, per_eye)]
     out: list[PSFStack | None] = [None] * len(jobs)
     groups: dict[tuple, list[int]] = {}
     for e, job in enumerate(jobs):
@@ -331,6 +336,7 @@ class _Job:
     channels: str
     meta: dict
     slice_rays: list  # rays per wavelength group of each slice ("rays" mode)
+    gradient: MonomialGradient | None  # grad W as polynomials (order <= MAX_ORDER)
 
 
 def _prepare(optics, proximities, pixel_arcmin: float, *, accommodation: float = 0.0,
@@ -339,9 +345,11 @@ def _prepare(optics, proximities, pixel_arcmin: float, *, accommodation: float =
              pupil_mm: float | None = None, stiles_crawford: bool = False,
              sampling: str = "stratified", display: str = DEFAULT_DISPLAY,
              oversample: int | None = None, chromatic_aberration: bool | None = None,
-             memory_limit_bytes: int | None = None, rays_at_px: int | None = None) -> _Job:
+             memory_limit_bytes: int | None = None, rays_at_px: int | None = None,
+             probe: PupilProbe | None = None) -> _Job:
     """Check a psf_stack call, size its slices and its memory (refusing what
-    does not fit), and say how it is computed."""
+    does not fit), and say how it is computed. ``probe``: the pupil points
+    that size the slices, shared by the eyes of a ``psf_stacks`` call."""
     wf = as_wavefront(optics, pupil_mm)
     dtype, device = wf.dtype, wf.device
     prox = torch.as_tensor(proximities, dtype=dtype, device=device).reshape(-1)
@@ -367,8 +375,10 @@ def _prepare(optics, proximities, pixel_arcmin: float, *, accommodation: float =
         chromatic_aberration = not isinstance(optics, ThinLens)
     chroma = _chroma(wf, lam, chromatic_aberration)
     given = size
+    # The eye's gradient polynomials, made once: they size its slices and trace its rays.
+    gradient = MonomialGradient(wf.coefficients) if wf.max_order <= MAX_ORDER else None
     defocus, size, support, traced = _support(wf, prox, accommodation, chroma, pixel_arcmin, method,
-                                              float(lam.min()), size)
+                                              float(lam.min()), size, probe=probe, gradient=gradient)
     D, L = defocus.shape
     rays = as_integer(rays)
     pitch_margin = _margin(wf, method, pitch, float(lam.min()))
@@ -417,7 +427,7 @@ def _prepare(optics, proximities, pixel_arcmin: float, *, accommodation: float =
     if rays_at_px is not None and mode == "rays":
         meta.update(rays_at_px=int(rays_at_px), slice_rays=slice_rays)
     return _Job(wf, prox, lam, weights, defocus, size, pitch, mode, sampled, own, extents,
-                float(accommodation), float(pixel_arcmin), channels, meta, slice_rays)
+                float(accommodation), float(pixel_arcmin), channels, meta, slice_rays, gradient)
 
 
 def _compute(job: _Job, oversample: int | None) -> tuple[torch.Tensor, torch.Tensor]:

@@ -18,7 +18,8 @@ from vrtorch.errors import OpticsError
 from vrtorch.optics.monomials import MAX_ORDER, MonomialGradient, powers
 from vrtorch.optics.wavefront import Wavefront
 
-__all__ = ["sample_pupil", "ray_psfs", "ray_psfs_many", "ray_extent_px", "ray_extents_px", "STILES_CRAWFORD_RHO"]
+__all__ = ["sample_pupil", "ray_psfs", "ray_psfs_many", "ray_extent_px", "ray_extents_px", "PupilProbe",
+           "STILES_CRAWFORD_RHO"]
 
 STILES_CRAWFORD_RHO = 0.041  # mm^-2 at 550 nm (intensity 10^(-rho r^2))
 
@@ -54,43 +55,56 @@ def sample_pupil(n: int, radius_mm: float, generator: torch.Generator, *,
     return x * radius_mm, y * radius_mm
 
 
-def ray_slopes(wavefront: Wavefront):
-    """``grad W`` in mrad at pupil points (mm) inside the pupil, as a function:
-    the monomial form up to ``MAX_ORDER`` (one matrix product, ~10x faster
-    than the recursion at order 7, equal to 1e-14), else ``Wavefront.gradient``."""
-    if wavefront.max_order > MAX_ORDER:
-        return wavefront.gradient
-    poly, s, dtype = MonomialGradient(wavefront.coefficients), 1.0 / wavefront.radius_mm, wavefront.dtype
-    return lambda x, y: tuple((g * s).to(dtype) for g in poly(x * s, y * s))
+class PupilProbe:
+    """The pupil points that size PSF slices (:func:`ray_extents_px`): ``n``
+    stratified points on the unit disk (seed 1) and 720 on its rim, where the
+    extreme slopes of low-order terms sit, with their powers of x and y made
+    on first use. One probe serves every eye of a ``psf_stacks`` call (each
+    scales the points to its pupil)."""
 
+    def __init__(self, n: int = 4096):
+        g = torch.Generator(device="cpu").manual_seed(1)
+        x, y = sample_pupil(n, 1.0, g, dtype=torch.float64)
+        t = torch.linspace(0, 2 * math.pi, 721, dtype=torch.float64)[:-1]
+        self.x, self.y = torch.cat([x, torch.cos(t)]), torch.cat([y, torch.sin(t)])
+        self._tables: dict = {}
 
-def _ray_geometry(slopes, x: Tensor, y: Tensor, pitch_mrad: float):
-    """Per-ray line ``pos = a - delta b`` in (column, row) pixel units."""
-    gx, gy = slopes(x, y)
-    # Columns grow with +x; rows grow downward, i.e. with -y.
-    a = torch.stack([gx / pitch_mrad, -gy / pitch_mrad])
-    b = torch.stack([x / pitch_mrad, -y / pitch_mrad])
-    return a, b
+    def slopes(self, wavefront: Wavefront, gradient: MonomialGradient | None = None) -> Tensor:
+        """(2, N) float64 ``grad W`` in mrad at the points scaled to the eye's
+        pupil: from ``gradient`` (the eye's, built if not given) up to
+        ``MAX_ORDER``, else the recursion."""
+        device = wavefront.device
+        if wavefront.max_order > MAX_ORDER:
+            r = wavefront.radius_mm
+            x, y = self.x.to(device), self.y.to(device)
+            return torch.stack(wavefront.gradient(x * r, y * r)).to(torch.float64)
+        gradient = gradient or MonomialGradient(wavefront.coefficients)
+        key = (str(device), gradient.order - 1)
+        if key not in self._tables:
+            self._tables[key] = powers(self.x.to(device), self.y.to(device), gradient.order - 1)
+        return gradient.from_powers(self._tables[key]) / wavefront.radius_mm
 
 
 def ray_extents_px(wavefront: Wavefront, defocus: Tensor, pitch_mrad: float, *,
-                   n: int = 4096) -> Tensor:
+                   probe: PupilProbe | None = None, gradient: MonomialGradient | None = None) -> Tensor:
     """(N,) largest |offset| from the PSF centre, in pixels, of any ray at each
     of the N defocus values (diopters added to M): the geometric support of
-    each slice. Traced once for ``n`` stratified pupil points plus the rim,
-    where the extreme slopes of low-order terms sit."""
+    each slice, traced once at the points of ``probe`` (default: a new
+    ``PupilProbe()``), in float64 whatever the eye's dtype. ``gradient``: the
+    eye's ``MonomialGradient``, if made already."""
     with torch.no_grad():  # a size, not a value to differentiate
-        g = torch.Generator(device="cpu").manual_seed(1)
-        x, y = sample_pupil(n, wavefront.radius_mm, g, dtype=wavefront.dtype)
-        t = torch.linspace(0, 2 * math.pi, 721, dtype=wavefront.dtype)[:-1]
-        x = torch.cat([x, wavefront.radius_mm * torch.cos(t)]).to(wavefront.device)
-        y = torch.cat([y, wavefront.radius_mm * torch.sin(t)]).to(wavefront.device)
-        a, b = _ray_geometry(ray_slopes(wavefront), x, y, pitch_mrad)
-        d = torch.as_tensor(defocus, dtype=a.dtype, device=a.device).reshape(-1)
+        probe = probe or PupilProbe()
+        slopes = probe.slopes(wavefront, gradient)
+        x, y = probe.x.to(slopes.device), probe.y.to(slopes.device)
+        r = wavefront.radius_mm
+        # Columns grow with +x; rows grow downward, i.e. with -y.
+        a = torch.stack([slopes[0], -slopes[1]]) / pitch_mrad
+        b = torch.stack([x, -y]) * (r / pitch_mrad)
+        d = torch.as_tensor(defocus, dtype=torch.float64, device=a.device).reshape(-1)
         chunk = max(1, (1 << 22) // a[0].numel())
         out = [(a[:, None, :] - d[i:i + chunk, None] * b[:, None, :]).abs().amax(dim=(0, 2))
                for i in range(0, d.numel(), chunk)]
-        return torch.cat(out) if out else d.new_zeros(0)
+        return (torch.cat(out) if out else d.new_zeros(0)).to(wavefront.dtype)
 
 
 def ray_extent_px(wavefront: Wavefront, defocus: Tensor, pitch_mrad: float) -> float:
@@ -140,14 +154,15 @@ def ray_psfs(wavefront: Wavefront, defocus: Tensor, size: int, pitch_mrad: float
 def ray_psfs_many(wavefronts, defocus, sizes, pitch_mrad: float, *, rays: int,
                   generator: torch.Generator, stiles_crawford: bool = False,
                   sampling: str = "stratified", windows=None,
-                  chunk_elements: int = SCATTER_CHUNK) -> list[tuple[Tensor, Tensor]]:
+                  chunk_elements: int = SCATTER_CHUNK, gradients=None) -> list[tuple[Tensor, Tensor]]:
     """:func:`ray_psfs` for E eyes at once, each exactly what it gives alone
     from the same generator state: one pupil sampling on the unit disk serves
     every eye (scaled by its radius), and the slopes of all eyes up to
     ``MAX_ORDER`` come from one evaluation of the monomials and one matrix
     product; only the splat is per eye. ``defocus``, ``sizes`` and
     ``windows``: one entry per eye (each eye its own depths); every eye has
-    the same number of wavelength groups, dtype and device."""
+    the same number of wavelength groups, dtype and device. ``gradients``:
+    each eye's ``MonomialGradient`` or None (made here)."""
     E = len(wavefronts)
     windows = [None] * E if windows is None else list(windows)
     dtype, device = wavefronts[0].dtype, wavefronts[0].device
@@ -159,7 +174,7 @@ def ray_psfs_many(wavefronts, defocus, sizes, pitch_mrad: float, *, rays: int,
     ux = torch.cat([s[0] for s in samples])
     uy = torch.cat([s[1] for s in samples])
     del samples
-    slopes = _unit_slopes(wavefronts, ux, uy)  # per eye (2, N) mrad, float64
+    slopes = _unit_slopes(wavefronts, ux, uy, gradients)  # per eye (2, N) mrad, float64
     group = torch.arange(L, device=device).repeat_interleave(n)  # wavelength group of each ray
     out = []
     for e, wf in enumerate(wavefronts):
@@ -175,18 +190,20 @@ def ray_psfs_many(wavefronts, defocus, sizes, pitch_mrad: float, *, rays: int,
     return out
 
 
-def _unit_slopes(wavefronts, ux: Tensor, uy: Tensor) -> list[Tensor]:
+def _unit_slopes(wavefronts, ux: Tensor, uy: Tensor, gradients=None) -> list[Tensor]:
     """``grad W`` (2, N) mrad of each eye at unit-disk points scaled to its pupil.
     Eyes up to ``MAX_ORDER`` share one table of powers of x and y (evaluated
     ``TRACE_CHUNK`` points at a time: its temporaries grow with the order);
-    higher orders use the recursion."""
+    higher orders use the recursion. ``gradients``: each eye's
+    ``MonomialGradient`` (or None), if made already."""
     low = [e for e, wf in enumerate(wavefronts) if wf.max_order <= MAX_ORDER]
     out: list = [None] * len(wavefronts)
     for e, wf in enumerate(wavefronts):
         if e not in low:
             out[e] = torch.stack(wf.gradient(ux * wf.radius_mm, uy * wf.radius_mm)).to(torch.float64)
     if low:
-        polys = {e: MonomialGradient(wavefronts[e].coefficients) for e in low}
+        polys = {e: (gradients[e] if gradients is not None and gradients[e] is not None
+                     else MonomialGradient(wavefronts[e].coefficients)) for e in low}
         degree = max(p.order for p in polys.values()) - 1
         parts = {e: [] for e in low}
         for s0 in range(0, ux.numel(), TRACE_CHUNK):
