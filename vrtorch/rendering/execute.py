@@ -28,7 +28,7 @@ from vrtorch.rendering.layers import (bounding_box, layer_census, layer_coordina
 from vrtorch.rendering.plan import RenderPlan, request_kernels
 from vrtorch.rendering.report import LayerReport, RenderReport, RenderResult
 
-__all__ = ["execute"]
+__all__ = ["execute", "execute_layers"]
 
 def execute(plan: RenderPlan, image: Tensor, depth_m: Tensor, psfs) -> RenderResult:
     """Render ``image`` as ``plan`` decided.
@@ -51,6 +51,15 @@ def execute(plan: RenderPlan, image: Tensor, depth_m: Tensor, psfs) -> RenderRes
     if str(image.dtype).removeprefix("torch.") != plan.dtype or str(image.device) != plan.device:
         raise ArgumentError(f"image: expected the plan's dtype and device ({plan.dtype}, "
                             f"{plan.device}), got ({image.dtype}, {image.device})")
+    return execute_layers(plan, image, proximity_map(depth_m.detach().to(image.dtype)), psfs, t_start)
+
+
+def execute_layers(plan: RenderPlan, image: Tensor, prox: Tensor, psfs,
+                   t_start: float | None = None) -> RenderResult:
+    """:func:`execute` after its checks: ``prox`` is ``proximity_map`` of the
+    depths, the image checked against the plan (``render`` checks a batch
+    once, then executes each image). ``t_start``: when the caller started."""
+    t_start = time.perf_counter() if t_start is None else t_start
     B, C, H, W = image.shape
     if B == 0:
         return RenderResult(image.clone(), RenderReport(plan, total_seconds=time.perf_counter() - t_start))
@@ -66,11 +75,14 @@ def execute(plan: RenderPlan, image: Tensor, depth_m: Tensor, psfs) -> RenderRes
 
     t0 = time.perf_counter()
     soft = plan.assignment == "soft"
-    prox = proximity_map(depth_m.detach().to(image.dtype))
-    t = layer_coordinate(prox, plan.anchor, plan.spacing)
     margin, mode = plan.margin, plan.border
     padded = F.pad(work, (margin,) * 4, mode=mode) if margin else work
-    t_pad = F.pad(t, (margin,) * 4, mode=mode) if margin else t
+    # Images wholly on one layer (planes) need no layer coordinates.
+    whole = [not plan.occlusion[b] and sum(b in layer.images for layer in plan.layers) == 1
+             for b in range(B)]
+    t_pad = None if all(whole) else layer_coordinate(prox, plan.anchor, plan.spacing)
+    if t_pad is not None and margin:
+        t_pad = F.pad(t_pad, (margin,) * 4, mode=mode)
     radius = {layer.index: layer.radius for layer in plan.layers}
     pc = plan.psf_channels
     hide_zones: list[Tensor | None] = []  # per image: weight of 'over' (None: layers add)
@@ -88,7 +100,7 @@ def execute(plan: RenderPlan, image: Tensor, depth_m: Tensor, psfs) -> RenderRes
 
     for b in range(B):
         present = [layer.index for layer in plan.layers if b in layer.images]
-        if not plan.occlusion[b] and len(present) == 1:
+        if whole[b]:
             # The whole image on one layer (a plane on it): weight 1 everywhere, so
             # its coverage blurs to the kernel's sum wherever the image is, and only
             # the colour needs a convolution (_composite knows it by its channels).

@@ -16,9 +16,9 @@ from torch import Tensor
 from vrtorch.errors import ArgumentError
 from vrtorch.psf import PSFCache, PSFStack, as_wavefront, build_requests
 from vrtorch.psf.build import PSFTooWideError
-from vrtorch.rendering.execute import execute
-from vrtorch.rendering.inputs import check_inputs
-from vrtorch.rendering.plan import RenderPlan, plan_render, stack_kernels, with_fov
+from vrtorch.rendering.execute import execute, execute_layers
+from vrtorch.rendering.inputs import check_inputs, check_settings, proximity_map
+from vrtorch.rendering.plan import RenderPlan, plan_layers, plan_render, stack_kernels, with_fov
 from vrtorch.rendering.report import RenderResult
 from vrtorch.rendering.settings import DEFAULT_MEMORY_BYTES
 from vrtorch.rendering.warp import WarpPlan, execute_warp
@@ -113,21 +113,30 @@ def _render_each(image: Tensor, depth_m: Tensor, optics: list, settings: dict,
     generator = settings.pop("generator")
     # One ray seed for the batch, as a render through one optics draws.
     draw = None if generator is None else int(torch.randint(2 ** 62, (1,), generator=generator))
-    plans = [plan_render(image[b:b + 1], depth_m[b:b + 1], optics[b], accommodation=focus[b],
-                         generator=None if draw is None else torch.Generator().manual_seed(draw),
+
+    def seeded():
+        return None if draw is None else torch.Generator().manual_seed(draw)
+
+    if settings["quality"] == "reference":  # no PSFs to share: each image warped alone
+        done = [execute_warp(plan_render(image[b:b + 1], depth_m[b:b + 1], optics[b], accommodation=focus[b],
+                                         generator=seeded(), **settings),
+                             image[b:b + 1], depth_m[b:b + 1], optics[b], pupil_mm=settings["pupil_mm"],
+                             t_start=t_start)
+                for b in range(B)]
+        return RenderResult(torch.cat([r.image for r in done]), [r.report for r in done])
+    # The batch's inputs are checked once (above) and their proximities taken once.
+    for b in range(B):
+        check_settings(settings["quality"], settings["assignment"], focus[b])
+    prox = proximity_map(depth_m.detach().to(image.dtype))
+    plans = [plan_layers(image[b:b + 1], prox[b:b + 1], optics[b], accommodation=focus[b], generator=seeded(),
                          **settings, psf_bounds=False)
              for b in range(B)]
-    if settings["quality"] == "reference":  # no PSFs to share: each image warped alone
-        done = [execute_warp(plan, image[b:b + 1], depth_m[b:b + 1], optics[b],
-                             pupil_mm=settings["pupil_mm"], t_start=t_start)
-                for b, plan in enumerate(plans)]
-        return RenderResult(torch.cat([r.image for r in done]), [r.report for r in done])
     t0 = time.perf_counter()
     built = plan_psfs_many(plans, optics, settings["pupil_mm"], psf_cache)
     psf_seconds = (time.perf_counter() - t0) / B
     images, reports = [], []
     for b, (plan, (psfs, from_cache)) in enumerate(zip(plans, built)):
-        result = execute(plan, image[b:b + 1], depth_m[b:b + 1], psfs)
+        result = execute_layers(plan, image[b:b + 1], prox[b:b + 1], psfs)
         _account(result.report, plan, psf_seconds, from_cache, t_start)
         images.append(result.image)
         reports.append(result.report)

@@ -32,7 +32,7 @@ from vrtorch.rendering.layers import layer_census, layer_coordinate
 from vrtorch.rendering.settings import DEFAULT_MEMORY_BYTES, JUMP_BLUR_PX, MAX_LAYERS, QUALITY, RAYS_AT_PX
 from vrtorch.rendering.warp import WarpPlan, plan_warp
 
-__all__ = ["LayerPlan", "JobPlan", "RenderPlan", "plan_render", "psf_settings", "has_depth_jumps",
+__all__ = ["LayerPlan", "JobPlan", "RenderPlan", "plan_render", "plan_layers", "psf_settings", "has_depth_jumps",
            "check_stack", "stack_kernels", "request_kernels"]
 
 Box = tuple[int, int, int, int]  # (y0, y1, x0, x1), end exclusive
@@ -294,8 +294,8 @@ def plan_render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float,
     a ``Wavefront`` or ``ThinLens``, PSF sizes are upper bounds (each slice's
     geometric window) until :meth:`RenderPlan.with_kernels`; with a prepared
     ``PSFStack`` they are exact. ``psf_bounds=False`` leaves them out (radius
-    0 until ``with_kernels``): ``render`` builds the PSFs next, whose own
-    sizes are exact, so tracing their bounds first would be work thrown away.
+    0 until ``with_kernels``): ``render`` builds or crops the PSFs next, whose
+    own sizes are exact, so finding sizes first would be work thrown away.
 
     >>> import vrtorch
     >>> scene = vrtorch.load_scene("builtin:room", width=160)
@@ -313,12 +313,25 @@ def plan_render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float,
                                pupil_mm=pupil_mm, layer_spacing=layer_spacing, method=method,
                                channels=channels, assignment=assignment, generator=generator,
                                memory_bytes=memory_bytes)
+    return plan_layers(image, proximity_map(depth_m.detach().to(image.dtype)), optics, fov_deg=fov_deg,
+                       accommodation=accommodation, pupil_mm=pupil_mm, layer_spacing=layer_spacing,
+                       method=method, channels=channels, quality=quality, assignment=assignment,
+                       generator=generator, memory_bytes=memory_bytes, psf_bounds=psf_bounds)
+
+
+@torch.no_grad()
+def plan_layers(image: Tensor, prox: Tensor, optics, *, fov_deg: float, accommodation: float,
+                pupil_mm: float | None, layer_spacing: float | None, method: str | None,
+                channels: str | None, quality: str, assignment: str,
+                generator: torch.Generator | None, memory_bytes: int, psf_bounds: bool) -> RenderPlan:
+    """:func:`plan_render` after its checks, for layers (not ``"reference"``):
+    ``prox`` is ``proximity_map`` of the depths, the image and the settings
+    checked (``render`` checks a batch once, then plans each image)."""
     settings = QUALITY[quality]
     soft = assignment == "soft"
     B, C, H, W = image.shape
     pixel_arcmin = pixel_arcmin_for(fov_deg, W)
     pitch_mrad = pixel_arcmin * ARCMIN_RAD * 1e3
-    prox = proximity_map(depth_m.detach().to(image.dtype))
     common = dict(shape=(B, C, H, W), dtype=str(image.dtype).removeprefix("torch."),
                   device=str(image.device), pixel_arcmin=pixel_arcmin, accommodation=accommodation,
                   quality=quality, assignment=assignment, crop_energy=settings.crop_energy,
@@ -402,10 +415,10 @@ def plan_render(image: Tensor, depth_m: Tensor, optics, *, fov_deg: float,
                       layers=tuple(layers),
                       empty=tuple(k for k in range(ks[0], ks[-1] + 1) if k not in used),
                       psf_request=request)
-    if isinstance(optics, PSFStack):
-        return plan.with_kernels(stack_kernels(plan, stack))
     if not psf_bounds:
         return plan  # sizes and paths come with the kernels
+    if isinstance(optics, PSFStack):
+        return plan.with_kernels(stack_kernels(plan, stack))
     return replace(plan, layers=tuple(
         replace(layer, path=conv_path(layer.psf_size, False, plan.lowres_radius, image.dtype))
         for layer in layers))
