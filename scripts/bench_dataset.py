@@ -6,15 +6,17 @@
    timed side by side.
 2. Pairs per second with a new random eye per pair (Thibos 2002 population),
    side by side in one process, best of ``--repeat`` rounds after a warm-up:
-   deepinv's ``DiffractionBlurGenerator`` (31 x 31 PSFs) plus one FFT
-   convolution per pair (``conv2d_fft``, reflected borders); vrtorch's
-   ``AberrationDataset`` on a plane (one PSF per pair at the plane's
-   proximity, batched), and depth-aware: ``render`` of a tilted plane
-   (0.4 to 5 m, several layers) with one eye per image. The PSF cache is off
-   (``cache_bytes=0``): every pair builds its own PSF.
-   Section 2 runs twice: with glibc's malloc defaults, then after
-   ``vrtorch.keep_freed_memory()`` (what the CLI does), which applies to
-   every row alike, deepinv's included (one process).
+   deepinv's ``DiffractionBlurGenerator`` plus one FFT convolution per pair
+   (``conv2d_fft``, reflected borders) at the same PSF size (the median
+   width of vrtorch's plane kernels, odd); vrtorch's ``AberrationDataset``
+   on a plane (one PSF per pair at the plane's proximity, batched), and
+   depth-aware: ``render`` of a tilted plane (0.4 to 5 m, several layers)
+   with one eye per image. The PSF cache is off (``cache_bytes=0``): every
+   pair builds its own PSF. Section 2 runs three times: at 1 arcmin/px with
+   glibc's malloc defaults, then after ``vrtorch.keep_freed_memory()``
+   (what the CLI does; it applies to every row alike, deepinv's included:
+   one process) at 1 and at 2 arcmin/px. deepinv's time grows with its PSF
+   size (about 2x from 17 to 31 px); vrtorch's hardly does.
 3. The plane dataset through a DataLoader with 0 workers (the main process,
    all cores' threads), 1 and 2 workers (one torch thread each), freed
    memory kept.
@@ -55,7 +57,11 @@ from vrtorch.rendering.settings import QUALITY, RAYS_AT_PX  # noqa: E402
 from vrtorch.scenes import get_scene  # noqa: E402
 
 CORES = os.cpu_count() or 1
-PIXEL_ARCMIN = 2.0  # the eyes' PSFs are then about deepinv's 31 px (median printed)
+# Pixel pitches of the pairs: at 1 arcmin/px (about the eye's acuity) the eyes' plane PSFs
+# are 7-47 px wide, median 31, deepinv's size in the issue; at 2 arcmin/px, 5-25 px. deepinv's
+# PSFs take the median width of each (printed).
+PIXEL_ARCMIN = 1.0
+COARSE_ARCMIN = 2.0
 QUALITY_NAME = "draft"
 
 
@@ -105,31 +111,36 @@ def section_psfs(rep: Report, quick: bool, repeat: int) -> None:
     rep.data["psfs"] = data
 
 
-def deepinv_pairs(crop: int, batch: int):
-    """A function making ``batch`` deepinv pairs, or None (with the reason)."""
+def deepinv_pairs(crop: int, batch: int, size: int):
+    """A function making ``batch`` deepinv pairs with (size x size) PSFs, or
+    None (with the reason)."""
     try:
         from deepinv.physics.functional import conv2d_fft
         from deepinv.physics.generator import DiffractionBlurGenerator
     except Exception as exc:  # noqa: BLE001 (any import failure means: not here)
         return None, f"{type(exc).__name__}: {exc}"
-    gen = DiffractionBlurGenerator((31, 31), rng=torch.Generator().manual_seed(0))
+    gen = DiffractionBlurGenerator((size, size), rng=torch.Generator().manual_seed(0))
     x = torch.stack([images(crop)[0][:, :crop, :crop]] * batch)
 
     def make():
-        psf = gen.step(batch_size=batch)["filter"]  # (B, 1, 31, 31)
+        psf = gen.step(batch_size=batch)["filter"]  # (B, 1, size, size)
         return conv2d_fft(x, psf, padding="reflect")
     return make, None
 
 
-def section_pairs(rep: Report, quick: bool, repeat: int, pairs: int, batch: int, malloc: str) -> None:
+def section_pairs(rep: Report, quick: bool, repeat: int, pairs: int, batch: int, malloc: str,
+                  pitch: float) -> None:
     crop = 64 if quick else 512
-    rep.say(f"## 2. Pairs per second, {crop}x{crop} RGB, a new eye per pair (batches of {batch}), {malloc}")
+    rep.say(f"## 2. Pairs per second, {crop}x{crop} RGB at {pitch:g} arcmin/px, a new eye per pair "
+            f"(batches of {batch}), {malloc}")
     rep.say()
     src = images(crop)
     results = {}
-    make_deepinv, why = deepinv_pairs(crop, batch)
+    psf_px = kernel_sizes(src, crop, pitch)
+    size = int(statistics.median(psf_px)) // 2 * 2 + 1  # odd, as deepinv's PSFs are
+    make_deepinv, why = deepinv_pairs(crop, batch, size)
     for channels in ("mono", "rgb"):
-        ds = AberrationDataset(src, length=pairs, crop=crop, pixel_arcmin=PIXEL_ARCMIN,
+        ds = AberrationDataset(src, length=pairs, crop=crop, pixel_arcmin=pitch,
                                channels=channels, quality=QUALITY_NAME, cache_bytes=0,
                                eyes=EyeSampler(seed=2))
         batches = [list(range(i, min(i + batch, pairs))) for i in range(0, pairs, batch)]
@@ -138,7 +149,7 @@ def section_pairs(rep: Report, quick: bool, repeat: int, pairs: int, batch: int,
     depth = tilted_depth(batch, crop)
     sampler = EyeSampler(seed=3)
     crops = torch.stack([src[k % 2][:, :crop, :crop] for k in range(batch)])
-    fov = math.degrees(2 * math.atan(crop * PIXEL_ARCMIN * math.pi / (180 * 60) / 2))
+    fov = math.degrees(2 * math.atan(crop * pitch * math.pi / (180 * 60) / 2))
     counter = iter(range(10 ** 9))
 
     def depth_aware():
@@ -158,7 +169,6 @@ def section_pairs(rep: Report, quick: bool, repeat: int, pairs: int, batch: int,
             fn()
             times[name].append(time.perf_counter() - t)
     layers = [len(r.layers) for r in depth_aware().report]
-    psf_px = kernel_sizes(src, crop)
     rate = {name: results[name][1] / min(ts) for name, ts in times.items()}
     ref = rate.get("deepinv DiffractionBlurGenerator + conv2d_fft")
     rows = []
@@ -166,23 +176,24 @@ def section_pairs(rep: Report, quick: bool, repeat: int, pairs: int, batch: int,
         rows.append([name, f"{r:.1f}", f"{1e3 / r:.1f}", f"{r / ref:.2f}x" if ref else "n/a"])
     rep.table(["configuration", "pairs/s", "ms/pair", "vs deepinv"], rows)
     rep.say()
-    notes = [f"vrtorch at {PIXEL_ARCMIN:g} arcmin/px, quality {QUALITY_NAME} "
+    notes = [f"vrtorch at {pitch:g} arcmin/px, quality {QUALITY_NAME} "
              f"({QUALITY[QUALITY_NAME].rays:,} rays for a {RAYS_AT_PX} px PSF, narrower ones the same "
              f"density), pupils 3-6 mm, planes at 0-3 D: "
              f"PSF widths median {statistics.median(psf_px):.0f} px (range {min(psf_px)}-{max(psf_px)}); "
-             f"deepinv 31 x 31. Depth-aware: {min(layers)}-{max(layers)} layers per image."]
+             f"deepinv {size} x {size}. Depth-aware: {min(layers)}-{max(layers)} layers per image."]
     if why:
         notes.append(f"deepinv not importable here ({why}): its row is skipped.")
     for n in notes:
         rep.say(n)
     rep.say()
-    rep.data.setdefault("pairs", {})[malloc] = dict(crop=crop, batch=batch, pairs=pairs, rates=rate,
-                                                    layers=layers, psf_px=psf_px, deepinv=why is None)
+    rep.data.setdefault("pairs", {})[f"{pitch:g} arcmin/px, {malloc}"] = dict(crop=crop, batch=batch, pairs=pairs, rates=rate,
+                                                    layers=layers, psf_px=psf_px, deepinv=why is None,
+                                                    deepinv_psf_px=size)
 
 
-def kernel_sizes(src, crop: int) -> list[int]:
+def kernel_sizes(src, crop: int, pitch: float) -> list[int]:
     """Widths of the kernels the plane dataset applies (16 eyes), pixels."""
-    ds = AberrationDataset(src, length=16, crop=crop, pixel_arcmin=PIXEL_ARCMIN, channels="mono",
+    ds = AberrationDataset(src, length=16, crop=crop, pixel_arcmin=pitch, channels="mono",
                            quality=QUALITY_NAME, return_psf=True, psf_size=255, cache_bytes=0,
                            eyes=EyeSampler(seed=2))
     sizes = []
@@ -224,10 +235,10 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="smoke run: tiny crops, few pairs")
     parser.add_argument("--pairs", type=int, default=None, help="pairs per timed round (default 32)")
     parser.add_argument("--batch", type=int, default=8, help="pairs rendered together (default 8)")
-    parser.add_argument("--repeat", type=int, default=None, help="timed rounds (default 3)")
+    parser.add_argument("--repeat", type=int, default=None, help="timed rounds (default 5)")
     args = parser.parse_args(argv)
     pairs = args.pairs or (8 if args.quick else 32)
-    repeat = args.repeat or (1 if args.quick else 3)
+    repeat = args.repeat or (1 if args.quick else 5)
     batch = min(args.batch, pairs)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -238,10 +249,10 @@ def main(argv=None) -> int:
             f"{load:.2f}")
     rep.say()
     section_psfs(rep, args.quick, repeat)
-    section_pairs(rep, args.quick, repeat, pairs, batch, "glibc malloc defaults")
-    kept = keep_freed_memory()
-    section_pairs(rep, args.quick, repeat, pairs, batch,
-                  "freed memory kept" if kept else "keep_freed_memory unavailable here (no glibc)")
+    section_pairs(rep, args.quick, repeat, pairs, batch, "glibc malloc defaults", PIXEL_ARCMIN)
+    kept = "freed memory kept" if keep_freed_memory() else "keep_freed_memory unavailable here (no glibc)"
+    for pitch in (PIXEL_ARCMIN, COARSE_ARCMIN):
+        section_pairs(rep, args.quick, repeat, pairs, batch, kept, pitch)
     section_workers(rep, args.quick, pairs, batch)
     rep.say(f"(load average, 1 min: {load:.2f} at the start, {os.getloadavg()[0]:.2f} at the end, "
             f"on {CORES} cores; other processes share them.)")

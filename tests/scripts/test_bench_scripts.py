@@ -106,5 +106,7 @@ def test_bench_dataset_quick(tmp_path):
         assert heading in table
     data = json.loads((tmp_path / "bench_dataset.json").read_text())
     assert set(data["workers"]) == {"0", "1", "2"}
-    runs = list(data["pairs"].values())  # glibc's defaults, then freed memory kept
-    assert len(runs) == 2 and all(min(run["layers"]) >= 4 for run in runs)
+    # 1 arcmin/px with glibc's defaults, then freed memory kept at 1 and 2 arcmin/px
+    assert list(data["pairs"]) == ["1 arcmin/px, glibc malloc defaults", "1 arcmin/px, freed memory kept",
+                                   "2 arcmin/px, freed memory kept"]
+    assert all(min(run["layers"]) >= 4 for run in data["pairs"].values())
