@@ -24,6 +24,7 @@ from vrtorch.optics.shack_hartmann import (
     fit_spot_image,
     mean_slopes,
     simulate_sensor,
+    slope_basis,
 )
 from vrtorch.optics.wavefront import Wavefront
 
@@ -736,3 +737,50 @@ def test_two_nodes_average_a_quadratic_gradient_exactly():
     assert slopes[k].tolist() == pytest.approx([float(gx.mean()), float(gy.mean())], abs=1e-6)
     cx, cy = eye.gradient(torch.tensor([x0]), torch.tensor([y0]))
     assert abs(float(slopes[k, 0] - cx)) > 1e-3
+
+
+# ------------------------------------------------------------------ the pupil's rim
+
+
+def test_a_grid_point_exactly_on_the_rim_is_lit():
+    # A 1 mm lenslet centred at (23/32, 31/32) mm: its 16 x 16 midpoints are dyadic, so
+    # every distance below is exact in float64. Two of them, (3/4, 1) and (1, 3/4), lie
+    # exactly on the rim of a 2.5 mm pupil (radius^2 = 25/16) and count as lit.
+    from fractions import Fraction
+
+    from vrtorch.optics.shack_hartmann import _fill_fraction
+
+    x0, y0 = Fraction(23, 32), Fraction(31, 32)
+    u = [Fraction(2 * i + 1, 32) - Fraction(1, 2) for i in range(16)]
+    d2 = [(x0 + a) ** 2 + (y0 + b) ** 2 for a in u for b in u]
+    assert sum(d == Fraction(25, 16) for d in d2) == 2
+    lit = sum(d <= Fraction(25, 16) for d in d2)
+    pos = torch.tensor([[23 / 32, 31 / 32]], dtype=torch.float64)
+    assert _fill_fraction(pos, 1.0, 2.5).tolist() == [lit / 256]
+
+
+def test_a_quadrature_node_on_the_rim_counts_as_inside():
+    # The aperture drawn through one Gauss node of a rim lenslet (to rounding): the node
+    # is inside, as with a slightly larger aperture, not as with a slightly smaller one.
+    import numpy as np
+
+    pos = torch.tensor([[2.2, 0.9]], dtype=torch.float64)
+    u = np.polynomial.legendre.leggauss(4)[0]
+    node = pos[0] + torch.tensor([u[3], u[0]], dtype=torch.float64) * 0.25  # outermost in x
+    rim = 2 * float(node.square().sum().sqrt())
+    kw = dict(pupil_mm=6.0, max_order=4, subaperture_mm=0.5, samples=4)
+    on = slope_basis(pos, aperture_mm=rim, **kw)
+    assert torch.equal(on, slope_basis(pos, aperture_mm=rim * (1 + 1e-10), **kw))
+    assert not torch.allclose(on, slope_basis(pos, aperture_mm=rim * (1 - 1e-10), **kw), rtol=1e-6)
+
+
+def test_a_lenslet_lit_between_its_nodes_takes_the_slope_at_its_centre():
+    # A 0.5 mm lenslet on the diagonal whose corner reaches 16 µm into a 6 mm pupil:
+    # every Gauss node is dark, so the lenslet falls back to its centre (weight 1).
+    c = 2.36
+    pos = torch.tensor([[c, c]], dtype=torch.float64)
+    assert math.hypot(c - 0.25, c - 0.25) < 3.0 < math.hypot(c - 0.25 * 0.8611363, c - 0.25 * 0.8611363)
+    kw = dict(pupil_mm=6.0, max_order=4, aperture_mm=6.0)
+    fallback = slope_basis(pos, subaperture_mm=0.5, samples=4, **kw)
+    assert torch.isfinite(fallback).all()
+    torch.testing.assert_close(fallback, slope_basis(pos, subaperture_mm=None, **kw), rtol=1e-13, atol=1e-15)
