@@ -414,3 +414,6 @@ def test_exact_kernels_fix_each_layers_radius_path_and_the_psf_channels():
     assert hand_plan(lowres_radius=10).with_kernels(kernels).layers[2].path == "fft/2"  # 20 >= 2 x 10
     assert [lp.index for lp in exact.layers] == [0, 2, 3] and exact.layers[1].boxes == plan.layers[1].boxes
     assert hand_plan(layers=()).with_kernels({}).psf_channels == 1
+    # float64 goes direct at 3 x 3 only (convolve.direct_max_kernel): its 5 x 5 layer is an FFT.
+    f64 = {k: v.double() for k, v in kernels.items()}
+    assert [lp.path for lp in hand_plan(dtype="float64").with_kernels(f64).layers] == ["copy", "fft", "fft"]
