@@ -61,16 +61,25 @@ if [ $summary_only = 0 ]; then
     start=$(date +%s)
     # mutmut reruns every mutant named on its command line, so a rerun names only
     # those without a verdict; before the first run (no mutants yet) the globs.
-    targets=("${globs[@]}")
-    if [ -n "$select" ] && [ -d mutants ] && results | grep -q .; then
-        mapfile -t targets < <(results | .venv/bin/python scripts/mutation_summary.py $select "${globs[@]}")
-    fi
-    if [ ${#targets[@]} -gt 0 ] && [ -n "${targets[0]}" ]; then
+    # The names come from the last generation: mutmut regenerates the mutants of
+    # changed functions when it starts, so a pending run after an edit goes round
+    # again for the mutants it made (at most twice).
+    previous=""
+    for round in 1 2; do
+        targets=("${globs[@]}")
+        if [ -n "$select" ] && [ -d mutants ] && results | grep -q .; then
+            mapfile -t targets < <(results | .venv/bin/python scripts/mutation_summary.py $select "${globs[@]}")
+        fi
+        if [ ${#targets[@]} -eq 0 ] || [ -z "${targets[0]}" ]; then
+            [ $round = 1 ] && echo "mutation.sh: every mutant of ${paths[*]} has a verdict (delete mutants/ to start afresh)"
+            break
+        fi
+        [ "${targets[*]}" = "$previous" ] && break
         echo "mutation.sh: ${#targets[@]} mutant names or globs to run"
         nice -n "${MUTATION_NICE:-15}" .venv/bin/mutmut run --max-children "${MUTATION_JOBS:-1}" "${targets[@]}"
-    else
-        echo "mutation.sh: every mutant of ${paths[*]} has a verdict (delete mutants/ to start afresh)"
-    fi
+        [ "$select" = --pending ] || break
+        previous="${targets[*]}"
+    done
     echo "mutation.sh: ran in $(( $(date +%s) - start )) s"
 fi
 results | .venv/bin/python scripts/mutation_summary.py "${globs[@]}"
