@@ -161,6 +161,20 @@ def test_a_fanned_out_channel_is_the_same_as_its_copies_one_per_kernel_channel(k
                                    atol=1e-12 if dtype == torch.float64 else 1e-6)
 
 
+@pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-14), (torch.float32, 1e-6)])
+def test_the_batched_path_a_gpu_takes_gives_the_per_channel_results(dtype, tol):
+    # What a CUDA device runs (one rfft2 and one irfft2 for the chunk), here on the
+    # CPU: a fanned-out weight and a colour channel, one kernel spectrum per output.
+    g = torch.Generator().manual_seed(5)
+    batch = torch.rand(2, 24, 28, generator=g, dtype=torch.float64).to(dtype)
+    k = [convolve._kernel_spectrum(asymmetric_kernel(5, ch=2)[c:c + 1].to(dtype), 24, 28)[0] for c in range(2)]
+    kernels = [[k[0]], [k[0], k[1]]]
+    want = convolve._convolve_spectra(batch, kernels, 24, 28)
+    got = convolve._convolve_batched(batch, kernels, 24, 28)
+    assert got.shape == want.shape == (3, 24, 28)
+    torch.testing.assert_close(got, want, rtol=0, atol=tol)
+
+
 def test_a_point_keeps_its_energy_and_lands_where_the_kernel_puts_it():
     data = torch.zeros(1, 40, 40, dtype=torch.float64)
     data[0, 20, 18] = 2.0

@@ -221,14 +221,20 @@ def _convolve_spectra(batch: Tensor, kernels: list[list[Tensor]], n1: int, n2: i
     and n2 are multiples of 4). (Not written in place with ``out=``: that
     does not support autograd.)"""
     if batch.device.type != "cpu":
-        rows = torch.tensor([i for i, ks in enumerate(kernels) for _ in ks], device=batch.device)
-        flat = torch.stack([k for ks in kernels for k in ks])
-        return torch.fft.irfft2(torch.fft.rfft2(batch)[rows] * flat, s=(n1, n2))
+        return _convolve_batched(batch, kernels, n1, n2)
     out = []
     for x, ks in zip(batch.split(1), kernels):
         spectrum = torch.fft.rfft2(x)
         out.extend(torch.fft.irfft2(spectrum * k, s=(n1, n2)) for k in ks)
     return torch.cat(out)
+
+
+def _convolve_batched(batch: Tensor, kernels: list[list[Tensor]], n1: int, n2: int) -> Tensor:
+    """:func:`_convolve_spectra` in one rfft2 and one irfft2 call (on a GPU,
+    where batches are fast and a channel's bits do not depend on its batch)."""
+    rows = torch.tensor([i for i, ks in enumerate(kernels) for _ in ks], device=batch.device)
+    flat = torch.stack([k for ks in kernels for k in ks])
+    return torch.fft.irfft2(torch.fft.rfft2(batch)[rows] * flat, s=(n1, n2))
 
 
 def _kernel_spectrum(kernel: Tensor, n1: int, n2: int) -> Tensor:
