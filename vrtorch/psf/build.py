@@ -11,12 +11,12 @@ from vrtorch.errors import ArgumentError, OpticsError, as_integer, check_finite,
 from vrtorch.optics.camera import ThinLens
 from vrtorch.optics.chromatic import (DEFAULT_DISPLAY, channel_weights, lca_diopters,
                                       rendered_wavelengths_nm)
+from vrtorch.optics.monomials import MAX_ORDER, MonomialGradient
 from vrtorch.optics.wavefront import Wavefront
 from vrtorch.optics.zernike import ansi_to_nm
 from vrtorch.psf.disk import disk_psfs, is_pure_defocus
 from vrtorch.psf.fourier import wave_psfs, wave_sampling
 from vrtorch.psf.memory import default_memory_limit, format_bytes, psf_stack_bytes
-from vrtorch.optics.monomials import MAX_ORDER, MonomialGradient
 from vrtorch.psf.rays import PupilProbe, ray_extent_px, ray_extents_px, ray_psfs_many
 from vrtorch.psf.stack import ARCMIN_RAD, PSFStack
 

@@ -32,8 +32,8 @@ from vrtorch.rendering.layers import layer_census, layer_coordinate
 from vrtorch.rendering.settings import DEFAULT_MEMORY_BYTES, JUMP_BLUR_PX, MAX_LAYERS, QUALITY, RAYS_AT_PX
 from vrtorch.rendering.warp import WarpPlan, plan_warp
 
-__all__ = ["LayerPlan", "JobPlan", "RenderPlan", "plan_render", "plan_layers", "psf_settings", "has_depth_jumps",
-           "check_stack", "stack_kernels", "request_kernels"]
+__all__ = ["LayerPlan", "JobPlan", "RenderPlan", "plan_render", "plan_layers", "psf_settings",
+           "has_depth_jumps", "check_stack", "stack_kernels", "request_kernels", "with_fov"]
 
 Box = tuple[int, int, int, int]  # (y0, y1, x0, x1), end exclusive
 
