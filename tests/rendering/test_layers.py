@@ -366,3 +366,17 @@ def test_census_of_a_plane_on_one_layer_is_every_pixel_of_every_image(soft, valu
     assert ks == [2]
     assert pixels.dtype == torch.float64 and pixels.tolist() == [[15.0], [15.0]]
     assert boxes.shape == (2, 1, 4) and boxes.tolist() == [[[0, 3, 0, 5]], [[0, 3, 0, 5]]]
+
+
+def test_census_without_sums_gives_boxes_only_and_far_apart_layers_keep_their_indices():
+    plane = torch.full((1, 1, 3, 4), 2.0, dtype=torch.float64)
+    ks, sums, boxes = layer_census(plane, True, pixels=False)
+    assert (ks, sums, boxes.tolist()) == ([2], None, [[[0, 3, 0, 4]]])
+    # 301 layers apart (more than a byte counts): both layers, at their own indices.
+    t = torch.zeros(1, 1, 2, 3, dtype=torch.float64)
+    t[0, 0, 1, 2] = 300.0
+    for soft in (True, False):
+        ks, sums, boxes = layer_census(t, soft)
+        assert ks == [0, 300] and sums.tolist() == [[5.0, 1.0]], soft
+        assert boxes.tolist() == [[[0, 2, 0, 3], [1, 2, 2, 3]]]
+        assert layer_census(t, soft, pixels=False)[1] is None

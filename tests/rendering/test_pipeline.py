@@ -121,3 +121,42 @@ def test_a_float64_depth_map_is_read_in_the_images_dtype():
     img, depth = scene()
     kw = dict(fov_deg=FOV, quality="draft", layer_spacing=0.3)
     assert torch.equal(render(img.float(), depth, EYE, **kw).image, render(img.float(), depth.float(), EYE, **kw).image)
+
+
+def test_a_layered_render_reports_its_time_from_the_call_planning_included(monkeypatch):
+    pipeline = importlib.import_module("vrtorch.rendering.pipeline")
+    now = [0.0]
+    monkeypatch.setattr(pipeline, "time", SimpleNamespace(perf_counter=lambda: now[0]))
+    planned = pipeline.plan_render
+
+    def planning_takes_100_s(*args, **kwargs):
+        now[0] += 100.0
+        return planned(*args, **kwargs)
+
+    monkeypatch.setattr(pipeline, "plan_render", planning_takes_100_s)
+    img, depth = scene()
+    assert render(img, depth, EYE, fov_deg=FOV, quality="draft").report.total_seconds == 100.0
+
+
+def test_one_eye_per_image_reads_depths_in_the_images_dtype():
+    # float64 depths under a float32 image: each image renders as it does alone, where
+    # planning takes the depths in the image's dtype.
+    img, depth = scene(B=2)
+    img = img.float()
+    each = render(img, depth, [EYE, EYE], fov_deg=FOV, quality="draft")
+    assert each.image.dtype == torch.float32
+    for b in range(2):
+        alone = render(img[b:b + 1], depth[b:b + 1], EYE, fov_deg=FOV, quality="draft")
+        assert torch.equal(each.image[b:b + 1], alone.image)
+
+
+def test_reference_renders_with_one_eye_per_image_take_each_focus_and_the_seed():
+    img, depth = scene(B=2, H=6, W=8)
+    kw = dict(fov_deg=FOV, quality="reference", pupil_mm=3.0, channels="mono")
+    seeded = [render(img, depth, [EYE, EYE], generator=torch.Generator().manual_seed(s), **kw).image
+              for s in (1, 1, 2)]
+    assert torch.equal(seeded[0], seeded[1]) and not torch.equal(seeded[0], seeded[2])
+    focused = render(img, depth, [EYE, EYE], accommodation=[0.0, 1.5], **kw)
+    alone = render(img[1:], depth[1:], EYE, accommodation=1.5, **kw)
+    torch.testing.assert_close(focused.image[1:], alone.image, rtol=0, atol=1e-12)
+    assert focused.report[1].plan.accommodation == 1.5

@@ -12,6 +12,7 @@ from vrtorch.rendering import plan_psfs
 from vrtorch.rendering.cost import CostModel, Estimate, peak_bytes, plan_counts
 from vrtorch.rendering.inputs import pixel_arcmin_for
 from vrtorch.rendering.pipeline import render_plan
+from vrtorch.psf.build import PSFTooWideError
 from vrtorch.rendering.plan import (LayerPlan, RenderPlan, _stack_grid, check_stack, has_depth_jumps,
                                     psf_settings, stack_kernels)
 
@@ -401,6 +402,8 @@ def test_a_slope_spanning_many_thresholds_in_small_steps_has_no_jumps():
     assert has_depth_jumps(ramp, 1.0).tolist() == [False]  # spread 4.875: every neighbour checked
     assert has_depth_jumps(ramp, 0.99).tolist() == [True]
     assert has_depth_jumps(ramp, 4.875).tolist() == [False]
+    across = ramp.transpose(-1, -2).contiguous()  # steps of exactly the threshold along the rows
+    assert has_depth_jumps(across, 1.0).tolist() == [False] and has_depth_jumps(across, 0.99).tolist() == [True]
 
 
 def test_exact_kernels_fix_each_layers_radius_path_and_the_psf_channels():
@@ -417,3 +420,15 @@ def test_exact_kernels_fix_each_layers_radius_path_and_the_psf_channels():
     # float64 goes direct at 3 x 3 only (convolve.direct_max_kernel): its 5 x 5 layer is an FFT.
     f64 = {k: v.double() for k, v in kernels.items()}
     assert [lp.path for lp in hand_plan(dtype="float64").with_kernels(f64).layers] == ["copy", "fft", "fft"]
+
+
+def test_a_psf_too_wide_names_the_field_of_view_that_fits_from_its_finest_pitch():
+    eye = Wavefront.from_refraction(-1.0, pupil_mm=4.0)
+    near = torch.full((1, 1, 24, 32), 1e-3)
+    near[..., :, 16:] = math.inf
+    with pytest.raises(PSFTooWideError) as info:
+        plan_render(torch.full((1, 1, 24, 32), 0.4), near, eye, fov_deg=2.5, quality="draft", channels="mono")
+    finest = info.value.min_pixel_arcmin
+    assert finest > pixel_arcmin_for(2.5, 32)
+    fov = 2 * math.degrees(math.atan(finest * math.pi / (180 * 60) * 32 / 2))
+    assert str(info.value).endswith(f", i.e. fov_deg >= {fov:.3g} over 32 px (got 2.5)")
