@@ -1,11 +1,12 @@
 """execute() on planes (images wholly on one layer, hard assignment), pinned
 where the mutation run of vrtorch/rendering/execute.py found it unpinned: a
-plane's coverage is its kernel's sums clamped to [0, 1] (a kernel of gain 1.5
-brightens 1.5 times, a delta of 1.5 is a copy; one of negative sum covers 0), its negative_lobe is its
-colour's (the coverage is not convolved), its report box is the padded frame,
-planes on different layers each take their own kernel, a plan's memory
-budget reaches the FFT chunking, an overflowing kernel is not clamped at
-scale 1, and total_seconds counts execute's own checks (a fake clock)."""
+plane's coverage is its kernel's sums clamped to [0, 1] (a kernel of gain
+1.5 brightens 1.5 times, a delta of 1.5 is a copy, one of negative sum
+covers 0), its negative_lobe is its colour's (the coverage is not
+convolved), its report box is the padded frame, planes on different layers
+each take their own kernel, a plan's memory budget reaches the FFT chunking,
+an overflowing kernel is not clamped at scale 1, and total_seconds counts
+execute's own checks (a fake clock)."""
 import importlib
 from types import SimpleNamespace
 
@@ -92,7 +93,12 @@ def test_planes_on_two_layers_take_their_own_kernels_in_the_chunks_the_plans_bud
     torch.testing.assert_close(out[1, :, 1:, :], img[1, :, :-1, :], rtol=1e-12, atol=1e-15)
     calls = []
     real = convolve_module._fft_chunk
-    monkeypatch.setattr(convolve_module, "_fft_chunk", lambda chunk, *a: (calls.append(len(chunk)), real(chunk, *a)))
+
+    def counted(chunk, *args):  # the FFT jobs of each chunk
+        calls.append(len(chunk))
+        return real(chunk, *args)
+
+    monkeypatch.setattr(convolve_module, "_fft_chunk", counted)
     _, _, tight = planes([0.5, 3.0], layer_spacing=0.5, memory_bytes=1)  # one job per chunk
     assert torch.equal(execute(tight, img, depth, kernels).image, out) and calls == [1, 1]
     calls.clear()
