@@ -242,3 +242,23 @@ def test_the_farthest_slab_fills_all_it_hides_behind_a_wide_strip(monkeypatch):
     own = torch.nn.functional.pad(own, (m,) * 4, mode="reflect")
     grown = torch.nn.functional.max_pool2d(own, 4 * m + 1, stride=1, padding=2 * m)[0, 0]
     torch.testing.assert_close(cover, grown, rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("soft", [True, False])
+@pytest.mark.parametrize("margin,mode", [(0, None), (3, "reflect"), (7, "reflect"), (9, "replicate")])
+def test_layer_boxes_in_the_padded_frame_are_the_census_of_the_whole_padded_frame(soft, margin, mode):
+    # A wavy continuous surface over 6 layers (so its layers reach the borders unevenly),
+    # padded as execute pads it: the plan's boxes plus the margin strips' census give
+    # what one census of the whole padded frame gives.
+    from vrtorch.rendering.layers import layer_census
+
+    y, x = torch.meshgrid(torch.arange(8.0), torch.arange(11.0), indexing="ij")
+    t = (2.5 + 2.0 * torch.sin(0.7 * x) * torch.cos(0.5 * y) + 0.2 * x)[None, None].double()
+    ks, _, boxes = layer_census(t, soft)
+    layers = tuple(SimpleNamespace(index=k, images=(0,), boxes=(tuple(boxes[0, i].tolist()),))
+                   for i, k in enumerate(ks))
+    t_pad = torch.nn.functional.pad(t, (margin,) * 4, mode=mode) if margin else t
+    got = execute_module._padded_boxes(SimpleNamespace(layers=layers), 0, t_pad, margin, soft)
+    ks_pad, _, want = layer_census(t_pad, soft, pixels=False)
+    assert sorted(got) == ks_pad == ks
+    assert all(got[k] == tuple(want[0, i].tolist()) for i, k in enumerate(ks_pad))

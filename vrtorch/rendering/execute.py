@@ -112,12 +112,12 @@ def execute_layers(plan: RenderPlan, image: Tensor, prox: Tensor, psfs,
         if not plan.occlusion[b]:
             # A continuous surface: its layers add, so each is one job with its weights.
             hide_zones.append(None)
-            # Where each layer is in the padded frame, all layers in one census; a
-            # layer's weight is then computed in its box only (grown by its PSF).
-            ks, _, boxes = layer_census(t_pad[b:b + 1], soft, pixels=False)
+            # A layer's weight is computed in its box only (grown by its PSF): where
+            # it is in the image (the plan's census), and in the padded margins.
             Hp, Wp = t_pad.shape[-2:]
+            boxes = _padded_boxes(plan, b, t_pad[b:b + 1], margin, soft)
             for k in present:
-                y0, y1, x0, x1 = boxes[0, ks.index(k)].tolist()
+                y0, y1, x0, x1 = boxes[k]
                 r = radius[k]
                 y0, y1, x0, x1 = max(0, y0 - r), min(Hp, y1 + r), max(0, x0 - r), min(Wp, x1 + r)
                 w_r = layer_weight(t_pad[b, 0, y0:y1, x0:x1], k, soft)
@@ -195,6 +195,31 @@ def execute_layers(plan: RenderPlan, image: Tensor, prox: Tensor, psfs,
     if min_cover < 0.98:
         report.notes.append(f"coverage fell to {min_cover:.3f} somewhere and was normalised")
     return RenderResult(out, report)
+
+
+def _padded_boxes(plan: RenderPlan, b: int, t_pad: Tensor, margin: int, soft: bool) -> dict:
+    """``{layer: (y0, y1, x0, x1)}`` of image b's layers in the padded frame
+    (1, 1, Hp, Wp): the plan's boxes (the image's census) shifted by the
+    margin, joined with a census of the four margin strips, which hold
+    mirrored or repeated pixels of the image: what a census of the whole
+    padded frame gives, over a fraction of its pixels."""
+    boxes = {}
+    for layer in plan.layers:
+        if b in layer.images:
+            y0, y1, x0, x1 = layer.boxes[layer.images.index(b)]
+            boxes[layer.index] = (y0 + margin, y1 + margin, x0 + margin, x1 + margin)
+    if margin == 0:
+        return boxes
+    Hp, Wp = t_pad.shape[-2:]
+    strips = ((0, 0, t_pad[..., :margin, :]), (Hp - margin, 0, t_pad[..., Hp - margin:, :]),
+              (0, 0, t_pad[..., :, :margin]), (0, Wp - margin, t_pad[..., :, Wp - margin:]))
+    for oy, ox, strip in strips:
+        ks, _, found = layer_census(strip, soft, pixels=False)
+        for k, (y0, y1, x0, x1) in zip(ks, found[0].tolist()):
+            if y0 >= 0:
+                a0, a1, c0, c1 = boxes.get(k, (Hp, 0, Wp, 0))
+                boxes[k] = (min(a0, y0 + oy), max(a1, y1 + oy), min(c0, x0 + ox), max(c1, x1 + ox))
+    return boxes
 
 
 def _composite(jobs, where, hide_zones, padded, pc: int, C: int) -> list[tuple[Tensor, Tensor]]:
