@@ -262,3 +262,36 @@ def test_layer_boxes_in_the_padded_frame_are_the_census_of_the_whole_padded_fram
     ks_pad, _, want = layer_census(t_pad, soft, pixels=False)
     assert sorted(got) == ks_pad == ks
     assert all(got[k] == tuple(want[0, i].tolist()) for i, k in enumerate(ks_pad))
+
+
+@pytest.mark.parametrize("side", ["left", "right", "top", "bottom"])
+def test_a_layer_touching_one_edge_only_is_found_in_that_margin(side):
+    # A plateau on layer 3 at the middle of one edge of a flat image (layer 0): its
+    # mirror in that margin grows its box by the margin's depth there, and only there.
+    from vrtorch.rendering.layers import layer_census
+
+    t = torch.zeros(1, 1, 12, 14, dtype=torch.float64)
+    rows, cols = {"left": (slice(4, 7), slice(0, 2)), "right": (slice(4, 7), slice(12, 14)),
+                  "top": (slice(0, 2), slice(5, 8)), "bottom": (slice(10, 12), slice(5, 8))}[side]
+    t[..., rows, cols] = 3.0
+    ks, _, boxes = layer_census(t, False)
+    layers = tuple(SimpleNamespace(index=k, images=(0,), boxes=(tuple(boxes[0, i].tolist()),))
+                   for i, k in enumerate(ks))
+    t_pad = torch.nn.functional.pad(t, (3,) * 4, mode="reflect")
+    got = execute_module._padded_boxes(SimpleNamespace(layers=layers), 0, t_pad, 3, False)
+    want = {"left": (7, 10, 2, 5), "right": (7, 10, 15, 18), "top": (2, 5, 8, 11), "bottom": (13, 16, 8, 11)}
+    assert got[3] == want[side] and got[0] == (0, 18, 0, 20)
+
+
+def test_a_uniform_image_stays_uniform_over_a_smooth_bump_whose_top_layer_is_inside():
+    # A continuous surface (no depth jumps) whose nearest layer lies wholly inside the
+    # image: every layer's coverage divides out, so uniform light stays uniform.
+    y, x = torch.meshgrid(torch.arange(40.0), torch.arange(48.0), indexing="ij")
+    bump = torch.exp(-((y - 20) ** 2 + (x - 24) ** 2) / 60.0)
+    depth = (1 / (0.5 + 1.5 * bump))[None, None].double()
+    img = torch.full((1, 3, 40, 48), 0.25, dtype=torch.float64)
+    from vrtorch import render
+
+    out = render(img, depth, EYE, fov_deg=FOV, quality="draft", channels="mono")
+    assert not any(out.report.plan.occlusion) and len(out.report.layers) >= 3
+    torch.testing.assert_close(out.image, img, rtol=0, atol=1e-12)
