@@ -295,3 +295,25 @@ def test_a_uniform_image_stays_uniform_over_a_smooth_bump_whose_top_layer_is_ins
     out = render(img, depth, EYE, fov_deg=FOV, quality="draft", channels="mono")
     assert not any(out.report.plan.occlusion) and len(out.report.layers) >= 3
     torch.testing.assert_close(out.image, img, rtol=0, atol=1e-12)
+
+
+def test_a_continuous_surface_renders_as_with_boxes_from_a_census_of_the_padded_frame(monkeypatch):
+    # Soft layers crossing every border of a slope: execute's boxes (the plan's census
+    # and the margins') give the render that boxes from one census of the whole padded
+    # frame give, bit for bit.
+    from vrtorch import render
+    from vrtorch.rendering.layers import layer_census
+
+    y, x = torch.meshgrid(torch.arange(30.0), torch.arange(36.0), indexing="ij")
+    depth = (1 / (0.4 + 0.05 * x + 0.03 * y + 0.2 * torch.sin(0.4 * y)))[None, None].double()
+    img = torch.rand(1, 3, 30, 36, generator=torch.Generator().manual_seed(6), dtype=torch.float64)
+    kw = dict(fov_deg=FOV, quality="draft", channels="mono")
+    fast = render(img, depth, EYE, **kw)
+    assert not any(fast.report.plan.occlusion) and len(fast.report.layers) >= 3
+
+    def whole_frame(plan, b, t_pad, margin, soft):
+        ks, _, boxes = layer_census(t_pad, soft, pixels=False)
+        return {k: tuple(boxes[0, i].tolist()) for i, k in enumerate(ks)}
+
+    monkeypatch.setattr(execute_module, "_padded_boxes", whole_frame)
+    assert torch.equal(render(img, depth, EYE, **kw).image, fast.image)
