@@ -52,8 +52,20 @@ def test_probe_slopes_use_it_up_to_max_order_then_the_recursion():
     assert torch.equal(probe.slopes(eye, MonomialGradient(eye.coefficients)), got)
     high = Wavefront.from_zernike({(MAX_ORDER + 1, 1): 0.01}, pupil_mm=5.0)
     assert torch.equal(probe.slopes(high), torch.stack(high.gradient(x, y)))
+    assert probe.slopes(high.to(dtype=torch.float32)).dtype == torch.float64  # whatever the eye's dtype
     with pytest.raises(OpticsError, match="MAX_ORDER"):
         MonomialGradient(high.coefficients)
+
+
+def test_the_probe_holds_its_stratified_points_and_the_rim_every_half_degree():
+    probe = PupilProbe()
+    assert probe.x.shape == probe.y.shape == (4096 + 720,) and probe.x.dtype == torch.float64
+    inner = probe.x[:4096].square() + probe.y[:4096].square()
+    assert float(inner.max()) <= 1.0
+    angle = torch.rad2deg(torch.atan2(probe.y[4096:], probe.x[4096:])) % 360
+    torch.testing.assert_close(angle, torch.arange(720, dtype=torch.float64) / 2, rtol=0, atol=1e-9)
+    torch.testing.assert_close(probe.x[4096:].square() + probe.y[4096:].square(),
+                               torch.ones(720, dtype=torch.float64), rtol=0, atol=1e-15)
 
 
 @pytest.mark.parametrize("order", [0, 1, 5, MAX_ORDER, 12])
