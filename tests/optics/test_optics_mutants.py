@@ -13,6 +13,8 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 import warnings
 
 import pytest
@@ -171,3 +173,11 @@ def test_rescale_at_max_order_is_the_float64_solve_rounded():
     got = Wavefront(c32, 6.0).rescale(4.5).coefficients
     want = Wavefront(c32.double(), 6.0).rescale(4.5).coefficients.float()
     assert got.dtype == torch.float32 and torch.equal(got, want)
+
+
+def test_building_the_lenslet_grid_warns_nothing():
+    # torch warns once per process about meshgrid without ``indexing``: check a fresh one.
+    code = ("from vrtorch.optics.shack_hartmann import LensletGeometry\n"
+            "LensletGeometry(0.4, 5.0, 10.0, (2, 3), 0.8).lenslet_mm()\n")
+    run = subprocess.run([sys.executable, "-W", "error", "-c", code], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
