@@ -29,6 +29,7 @@ from vrtorch.psf.build import PSFTooWideError, psf_stack
 from vrtorch.psf.cache import PSFCache
 from vrtorch.psf.stack import ARCMIN_RAD
 from vrtorch.rendering import convolve
+from vrtorch.rendering.inputs import fov_for_pitch
 from vrtorch.rendering.pipeline import plan_psfs, render
 from vrtorch.rendering.plan import plan_render, request_kernels
 from vrtorch.rendering.planes import render_planes_reference
@@ -81,11 +82,6 @@ def blocks(B: int = 1, H: int = 48, W: int = 64, seed: int = 1, dtype=torch.floa
             h, w = (int(v) for v in torch.randint(6, 24, (2,), generator=g))
             d[b, 0, y0:y0 + h, x0:x0 + w] = 0.3 + 5 * float(torch.rand(1, generator=g))
     return d.to(dtype)
-
-
-def fov_for_pitch(pixel_arcmin: float, width_px: int) -> float:
-    """The horizontal field (degrees) at which ``width_px`` pixels have ``pixel_arcmin`` pitch."""
-    return math.degrees(2 * math.atan(width_px * pixel_arcmin * ARCMIN_RAD / 2))
 
 
 def disk_quadrature(max_order: int, extra: int = 0, dtype=torch.float64):

@@ -26,7 +26,6 @@ from vrtorch.data.eyes import EyeSampler, _range
 from vrtorch.data.planes import plane_depth, tilted_plane_depth
 from vrtorch.errors import ArgumentError, ShapeError, as_integer, check_choice, check_integer
 from vrtorch.psf.cache import PSFCache
-from vrtorch.psf.stack import ARCMIN_RAD
 
 __all__ = ["AberrationDataset", "AberrationStream", "IMAGE_SUFFIXES"]
 
@@ -152,8 +151,10 @@ class AberrationDataset(Dataset):
         self.render_kw = dict(channels=channels, method=method, quality=quality)
         self.return_psf = bool(return_psf)
         self.cache = PSFCache(max_bytes=cache_bytes)
+        from vrtorch.rendering.inputs import fov_for_pitch
+
         # The crop's field of view: 2 tan(fov / 2) = crop * pitch (PHYSICS.md).
-        self.fov_deg = math.degrees(2 * math.atan(self.crop * self.pixel_arcmin * ARCMIN_RAD / 2))
+        self.fov_deg = fov_for_pitch(self.pixel_arcmin, self.crop)
 
     def __len__(self) -> int:
         return self.length

@@ -12,7 +12,8 @@ from vrtorch.psf.stack import ARCMIN_RAD
 from vrtorch.rendering.settings import QUALITIES
 from vrtorch.scenes import MAX_FOV_DEG
 
-__all__ = ["check_inputs", "check_settings", "pixel_arcmin_for", "proximity_map", "work_scale", "unscale"]
+__all__ = ["check_inputs", "check_settings", "pixel_arcmin_for", "fov_for_pitch", "proximity_map", "work_scale",
+           "unscale"]
 
 # Outside this range of peak magnitudes the image is rendered at a power-of-two
 # scale (exact) and the output scaled back: above it, sums in the FFTs could
@@ -25,6 +26,12 @@ def pixel_arcmin_for(fov_deg: float, width_px: int) -> float:
     """Angular pitch at the image centre, ``2 tan(fov / 2) / W`` rad, in arcmin (PHYSICS.md)."""
     fov = check_range("fov_deg", fov_deg, 0.0, MAX_FOV_DEG, "degrees", error=ArgumentError, low_open=True)
     return 2 * math.tan(math.radians(fov) / 2) / width_px / ARCMIN_RAD
+
+
+def fov_for_pitch(pixel_arcmin: float, width_px: int) -> float:
+    """The horizontal field (degrees) at which ``width_px`` pixels have ``pixel_arcmin`` pitch
+    (the inverse of :func:`pixel_arcmin_for`)."""
+    return math.degrees(2 * math.atan(width_px * pixel_arcmin * ARCMIN_RAD / 2))
 
 
 def proximity_map(depth_m: Tensor) -> Tensor:

@@ -27,7 +27,8 @@ from vrtorch.psf.build import PSFTooWideError
 from vrtorch.psf.request import PSFRequest
 from vrtorch.psf.stack import ARCMIN_RAD
 from vrtorch.rendering.convolve import conv_path, fft_shape, is_delta, lowres_factor
-from vrtorch.rendering.inputs import check_inputs, check_settings, pixel_arcmin_for, proximity_map
+from vrtorch.rendering.inputs import (check_inputs, check_settings, fov_for_pitch, pixel_arcmin_for,
+                                      proximity_map)
 from vrtorch.rendering.layers import layer_census, layer_coordinate
 from vrtorch.rendering.settings import DEFAULT_MEMORY_BYTES, JUMP_BLUR_PX, MAX_LAYERS, QUALITY, RAYS_AT_PX
 from vrtorch.rendering.warp import WarpPlan, plan_warp
@@ -241,8 +242,9 @@ def has_depth_jumps(t: Tensor, jump: float) -> Tensor:
     out = []
     for image in t:  # whole-tensor reductions: along a dim they were 25x slower (CPU, B = 1)
         lo, hi = torch.aminmax(image)
-        if bool(hi - lo <= jump):  # no two pixels differ by more (a plane, a gentle slope); the
-            # comparison in t's dtype, as the differences' below
+        # No two pixels differ by more than the spread (a plane, a gentle slope); compared
+        # in t's dtype, as the differences below are.
+        if bool(hi - lo <= jump):
             out.append(False)
             continue
         dx = bool(((image[..., :, 1:] - image[..., :, :-1]).abs() > jump).any())
@@ -427,10 +429,8 @@ def plan_layers(image: Tensor, prox: Tensor, optics, *, fov_deg: float, accommod
 def with_fov(error: PSFTooWideError, width: int, pixel_arcmin: float) -> PSFTooWideError:
     """``error`` with the field of view it asks for: a render's caller gives a
     field of view over ``width`` pixels, not a pitch."""
-    def fov(arcmin):
-        return 2 * math.degrees(math.atan(arcmin * ARCMIN_RAD * width / 2))
-    return PSFTooWideError(f"{error}, i.e. fov_deg >= {fov(error.min_pixel_arcmin):.3g} over {width} px "
-                           f"(got {fov(pixel_arcmin):g})", error.min_pixel_arcmin)
+    return PSFTooWideError(f"{error}, i.e. fov_deg >= {fov_for_pitch(error.min_pixel_arcmin, width):.3g} over "
+                           f"{width} px (got {fov_for_pitch(pixel_arcmin, width):g})", error.min_pixel_arcmin)
 
 
 def _reference_plan(image, depth_m, optics, *, layer_spacing, method, assignment, generator,
