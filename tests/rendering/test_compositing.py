@@ -38,7 +38,7 @@ def test_near_slab_goes_over_the_far_one():
     whole = (0, H, 0, W)
     # Given near first: compositing still goes far (slab 0) to near (slab 1).
     [(out, cover)] = _composite([near, far], [(0, 1, 1, whole), (0, 0, 0, whole)], [full((H, W), 1.0)],
-                            frame(), 1, 1)
+                            frame(), 1, 1, 0)
     alpha = ALPHA.clamp(0, 1)
     torch.testing.assert_close(out[0], b * ALPHA + (1 - alpha) * a, rtol=0, atol=1e-15)
     torch.testing.assert_close(cover[0], full((H, W), 1.0), rtol=0, atol=1e-15)
@@ -51,7 +51,7 @@ def test_the_hide_zone_weighs_over_against_adding():
     far = job(full((H, W), a), full((H, W), 1.0))
     near = job(b * ALPHA, ALPHA)
     whole = (0, H, 0, W)
-    [(out, cover)] = _composite([far, near], [(0, 0, 0, whole), (0, 1, 1, whole)], [hide], frame(), 1, 1)
+    [(out, cover)] = _composite([far, near], [(0, 0, 0, whole), (0, 1, 1, whole)], [hide], frame(), 1, 1, 0)
     keep = 1 - ALPHA.clamp(0, 1) * hide
     torch.testing.assert_close(out[0], b * ALPHA + keep * a, rtol=0, atol=1e-15)
     torch.testing.assert_close(cover[0], ALPHA.clamp(0, 1) + keep, rtol=0, atol=1e-15)
@@ -65,7 +65,7 @@ def test_twins_add_on_the_union_of_their_boxes_before_going_over():
     upper = job(full((3, 2), 0.4), full((3, 2), 0.5))  # layer 2, rows 1-3, cols 2-3
     [(out, cover)] = _composite([far, lower, upper],
                             [(0, 0, 0, (0, H, 0, W)), (0, 1, 1, (0, 2, 0, 3)), (0, 1, 2, (1, 4, 2, 4))],
-                            [full((H, W), 1.0)], frame(), 1, 1)
+                            [full((H, W), 1.0)], frame(), 1, 1, 0)
     alpha = torch.zeros(H, W, dtype=torch.float64)
     colour = torch.zeros(H, W, dtype=torch.float64)
     alpha[0:2, 0:3] += 0.75
@@ -86,7 +86,7 @@ def test_layers_add_in_an_image_without_depth_jumps_and_images_stay_apart():
     three.out[1, 0, 0] = -0.25  # an FFT lobe: no coverage
     done = _composite([one, two, three],
                      [(1, 0, 0, (0, 2, 0, 2)), (1, 1, 1, (1, 4, 1, 4)), (0, 0, 0, (0, H, 0, W))],
-                     [None, None], padded, 1, 1)
+                     [None, None], padded, 1, 1, 0)
     want_c = torch.zeros(H, W, dtype=torch.float64)
     want_a = torch.zeros(H, W, dtype=torch.float64)
     want_c[0:2, 0:2] += 0.25
@@ -106,11 +106,16 @@ def test_an_image_on_one_layer_is_its_colour_over_the_kernels_sums():
     one.out = full((1, H, W), 0.45)  # colour only: the job of a whole image
     two = job(full((H, W), 0.5), full((H, W), 0.75))  # an image with its coverage convolved
     done = _composite([one, two], [(0, 0, 0, (0, H, 0, W)), (1, 0, 0, (0, H, 0, W))], [None, None],
-                      torch.zeros(2, 1, H, W, dtype=torch.float64), 1, 1)
-    assert done[0][0] is one.out
+                      torch.zeros(2, 1, H, W, dtype=torch.float64), 1, 1, 0)
+    assert torch.equal(done[0][0], one.out) and done[0][0].data_ptr() == one.out.data_ptr()  # no copy
     torch.testing.assert_close(done[0][1], full((1, 1, 1), 0.9), rtol=0, atol=1e-15)
     torch.testing.assert_close(done[1][0], full((1, H, W), 0.5), rtol=0, atol=0)
     torch.testing.assert_close(done[1][1], full((1, H, W), 0.75), rtol=0, atol=0)
+    # With a margin of 1 both come back in the image's window; the kernel's sums stay (1, 1, 1).
+    framed = _composite([one, two], [(0, 0, 0, (0, H, 0, W)), (1, 0, 0, (0, H, 0, W))], [None, None],
+                        torch.zeros(2, 1, H, W, dtype=torch.float64), 1, 1, 1)
+    assert [tuple(t.shape) for pair in framed for t in pair] == \
+        [(1, H - 2, W - 2), (1, 1, 1), (1, H - 2, W - 2), (1, H - 2, W - 2)]
 
 
 def test_negative_lobe_is_the_most_negative_value_in_image_units():

@@ -77,9 +77,9 @@ def execute_layers(plan: RenderPlan, image: Tensor, prox: Tensor, psfs,
     soft = plan.assignment == "soft"
     margin, mode = plan.margin, plan.border
     padded = F.pad(work, (margin,) * 4, mode=mode) if margin else work
+    present = [[layer.index for layer in plan.layers if b in layer.images] for b in range(B)]
     # Images wholly on one layer (planes) need no layer coordinates.
-    whole = [not plan.occlusion[b] and sum(b in layer.images for layer in plan.layers) == 1
-             for b in range(B)]
+    whole = [not plan.occlusion[b] and len(present[b]) == 1 for b in range(B)]
     t_pad = None if all(whole) else layer_coordinate(prox, plan.anchor, plan.spacing)
     if t_pad is not None and margin:
         t_pad = F.pad(t_pad, (margin,) * 4, mode=mode)
@@ -99,13 +99,12 @@ def execute_layers(plan: RenderPlan, image: Tensor, prox: Tensor, psfs,
         where.append((b, s, k, (origin[0] + y0, origin[0] + y1, origin[1] + x0, origin[1] + x1)))
 
     for b in range(B):
-        present = [layer.index for layer in plan.layers if b in layer.images]
         if whole[b]:
             # The whole image on one layer (a plane on it): weight 1 everywhere, so
             # its coverage blurs to the kernel's sum wherever the image is, and only
             # the colour needs a convolution (_composite knows it by its channels).
             hide_zones.append(None)
-            k = present[0]
+            k = present[b][0]
             jobs.append(ConvJob(padded[b], kernels[k], kernel_id=k))
             where.append((b, k, k, (0, padded.shape[-2], 0, padded.shape[-1])))
             continue
@@ -116,7 +115,7 @@ def execute_layers(plan: RenderPlan, image: Tensor, prox: Tensor, psfs,
             # it is in the image (the plan's census), and in the padded margins.
             Hp, Wp = t_pad.shape[-2:]
             boxes = _padded_boxes(plan, b, t_pad[b:b + 1], margin, soft)
-            for k in present:
+            for k in present[b]:
                 y0, y1, x0, x1 = boxes[k]
                 r = radius[k]
                 y0, y1, x0, x1 = max(0, y0 - r), min(Hp, y1 + r), max(0, x0 - r), min(Wp, x1 + r)
@@ -162,14 +161,12 @@ def execute_layers(plan: RenderPlan, image: Tensor, prox: Tensor, psfs,
     convolve_seconds = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    window = (slice(None), slice(margin, margin + H), slice(margin, margin + W))
     images, covers = [], []
-    for colour, cover in _composite(jobs, where, hide_zones, padded, pc, C):
+    for colour, cover in _composite(jobs, where, hide_zones, padded, pc, C, margin):
         # Accumulated coverage is 1 for opaque content; short of it (PSF crops, thin
         # fill bands) would darken, above it (layers added on smooth surfaces) would
         # brighten. Dividing by it removes both; its minimum is reported.
-        cover = cover[window] if cover.shape[-1] > 1 else cover  # (pc, 1, 1): a kernel's sums
-        images.append(colour[window] / cover.clamp_min(1e-6))
+        images.append(colour / cover.clamp_min(1e-6))
         covers.append(cover.detach().amin())
     lobe = _negative_lobe(jobs, C, scale)
     min_cover = float(torch.stack(covers).min())
@@ -222,9 +219,10 @@ def _padded_boxes(plan: RenderPlan, b: int, t_pad: Tensor, margin: int, soft: bo
     return boxes
 
 
-def _composite(jobs, where, hide_zones, padded, pc: int, C: int) -> list[tuple[Tensor, Tensor]]:
+def _composite(jobs, where, hide_zones, padded, pc: int, C: int,
+               margin: int) -> list[tuple[Tensor, Tensor]]:
     """Far-to-near compositing of the convolved crops: per image, (colour,
-    coverage) at the padded size.
+    coverage) in the image's window (the padded frame less ``margin``).
 
     In images without depth jumps every crop adds. Elsewhere a slab's twins
     (its shares of two layers) add on the union of their boxes, and the slab
@@ -232,6 +230,8 @@ def _composite(jobs, where, hide_zones, padded, pc: int, C: int) -> list[tuple[T
     jumps, falling to 0 on continuous surfaces, where it adds). An image on one
     layer is its one job's colour (only C channels convolved), and its coverage
     the kernel's sums, (pc, 1, 1)."""
+    H, W = padded.shape[-2] - 2 * margin, padded.shape[-1] - 2 * margin
+    window = (slice(None), slice(margin, margin + H), slice(margin, margin + W))
     per_image: dict[int, dict[int, list]] = {}
     for job, (b, s, _, box) in zip(jobs, where):
         per_image.setdefault(b, {}).setdefault(s, []).append((job, box))
@@ -241,7 +241,7 @@ def _composite(jobs, where, hide_zones, padded, pc: int, C: int) -> list[tuple[T
         parts = next(iter(slabs.values()), [])
         if len(slabs) == 1 and len(parts) == 1 and parts[0][0].out.shape[0] == C:
             job = parts[0][0]
-            done.append((job.out, job.kernel.sum(dim=(-2, -1)).clamp(0, 1)[:, None, None]))
+            done.append((job.out[window], job.kernel.sum(dim=(-2, -1)).clamp(0, 1)[:, None, None]))
             continue
         out = padded.new_zeros(padded.shape[1:])
         cover_all = padded.new_zeros((pc,) + padded.shape[-2:])
@@ -266,7 +266,7 @@ def _composite(jobs, where, hide_zones, padded, pc: int, C: int) -> list[tuple[T
             box = (slice(None), slice(y0, y1), slice(x0, x1))
             out[box] = colour + keep * out[box].clone()
             cover_all[box] = alpha + keep * cover_all[box].clone()
-        done.append((out, cover_all))
+        done.append((out[window], cover_all[window]))
     return done
 
 
