@@ -61,25 +61,21 @@ if [ $summary_only = 0 ]; then
     start=$(date +%s)
     # mutmut reruns every mutant named on its command line, so a rerun names only
     # those without a verdict; before the first run (no mutants yet) the globs.
-    # The names come from the last generation: mutmut regenerates the mutants of
-    # changed functions when it starts, so a pending run after an edit goes round
-    # again for the mutants it made (at most twice).
-    previous=""
-    for round in 1 2; do
-        targets=("${globs[@]}")
-        if [ -n "$select" ] && [ -d mutants ] && results | grep -q .; then
-            mapfile -t targets < <(results | .venv/bin/python scripts/mutation_summary.py $select "${globs[@]}")
-        fi
-        if [ ${#targets[@]} -eq 0 ] || [ -z "${targets[0]}" ]; then
-            [ $round = 1 ] && echo "mutation.sh: every mutant of ${paths[*]} has a verdict (delete mutants/ to start afresh)"
-            break
-        fi
-        [ "${targets[*]}" = "$previous" ] && break
+    # mutmut regenerates the mutants of changed functions when it starts: a run
+    # filtered to a name that matches nothing does only that (then stops with
+    # "nothing matches"), so the list below comes from this generation, not the
+    # one before an edit (which left 1,476 rendering mutants unchecked once).
+    targets=("${globs[@]}")
+    if [ -n "$select" ] && [ -d mutants ] && results | grep -q .; then
+        .venv/bin/mutmut run "vrtorch.x__mutation_sh_generates__mutmut_0" > /dev/null 2>&1 || true
+        mapfile -t targets < <(results | .venv/bin/python scripts/mutation_summary.py $select "${globs[@]}")
+    fi
+    if [ ${#targets[@]} -gt 0 ] && [ -n "${targets[0]}" ]; then
         echo "mutation.sh: ${#targets[@]} mutant names or globs to run"
         nice -n "${MUTATION_NICE:-15}" .venv/bin/mutmut run --max-children "${MUTATION_JOBS:-1}" "${targets[@]}"
-        [ "$select" = --pending ] || break
-        previous="${targets[*]}"
-    done
+    else
+        echo "mutation.sh: every mutant of ${paths[*]} has a verdict (delete mutants/ to start afresh)"
+    fi
     echo "mutation.sh: ran in $(( $(date +%s) - start )) s"
 fi
 results | .venv/bin/python scripts/mutation_summary.py "${globs[@]}"
