@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from vrtorch import Wavefront
-from vrtorch.rendering.inputs import pixel_arcmin_for
+from vrtorch.rendering.inputs import fov_for_pitch, pixel_arcmin_for
 from vrtorch.rendering.plan import plan_render
 from vrtorch.rendering.planes import render_planes_reference
 from vrtorch.scenes.canvas import Canvas, Scene
@@ -24,6 +24,12 @@ WIDE = [(90.0, 100, 1.0), (120.0, 64, math.sqrt(3.0)), (60.0, 960, 1 / math.sqrt
 @pytest.mark.parametrize("fov_deg,W,half_tan", WIDE)
 def test_pixel_arcmin_for_is_the_pinhole_pitch(fov_deg, W, half_tan):
     assert pixel_arcmin_for(fov_deg, W) == pytest.approx(2 * half_tan / W * RAD_ARCMIN, rel=1e-12)
+
+
+@pytest.mark.parametrize("fov_deg,W,half_tan", WIDE)
+def test_fov_for_pitch_is_the_field_of_the_pinhole_pitch(fov_deg, W, half_tan):
+    # The inverse: W pixels of 2 tan(fov / 2) / W rad span fov, not W times the pitch.
+    assert fov_for_pitch(2 * half_tan / W * RAD_ARCMIN, W) == pytest.approx(fov_deg, rel=1e-12)
 
 
 def test_pixel_arcmin_for_is_not_the_small_angle_pitch():
